@@ -1,0 +1,245 @@
+"""Controller, gait and push parameters as frozen pytrees, with host-side validation.
+
+Every float field is an array leaf: it can be swept with ``vmap`` or differentiated.
+Frames: world x forward, y left, z up. Foot quantities are given for the *left* foot and
+mirrored for the right one (inner = towards the other foot).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import numpy as np
+
+from capjax._struct import pytree_dataclass
+from capjax.errors import ConfigError
+
+
+def _concrete(x):
+    """A NumPy view of ``x`` or None when ``x`` is traced (validation is host-side only)."""
+    if isinstance(x, jax.core.Tracer):
+        return None
+    try:
+        return np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
+def _check(owner: str, name: str, value, lo=None, hi=None, lo_open=False, hi_open=False,
+           hint: str = ""):
+    v = _concrete(value)
+    if v is None:
+        return
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    rng = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
+    bad = ~np.isfinite(v)
+    if lo is not None:
+        bad |= (v <= lo) if lo_open else (v < lo)
+    if hi is not None:
+        bad |= (v >= hi) if hi_open else (v > hi)
+    if np.any(bad):
+        shown = v[bad].ravel()[0] if v.ndim else v
+        raise ConfigError(
+            f"{owner}.{name} = {float(shown):g} must be finite and in {rng}{hint}")
+
+
+@pytree_dataclass
+class SoleGeometry:
+    """Rectangular sole of the left foot relative to the ankle's ground projection (m).
+
+    ``front``/``rear`` are distances along +x/-x, ``inner``/``outer`` along -y/+y for the
+    left foot (mirrored for the right). ``margin_*`` shrink the rectangle to the region the
+    ZMP is allowed in (safety margins).
+    """
+
+    front: float = 0.13
+    rear: float = 0.09
+    inner: float = 0.065
+    outer: float = 0.065
+    margin_front: float = 0.02
+    margin_rear: float = 0.02
+    margin_inner: float = 0.01
+    margin_outer: float = 0.01
+
+    def validate(self) -> "SoleGeometry":
+        for f in ("front", "rear", "inner", "outer"):
+            _check("SoleGeometry", f, getattr(self, f), 0.0, 1.0, lo_open=True)
+        for f in ("front", "rear", "inner", "outer"):
+            size = _concrete(getattr(self, f))
+            _check("SoleGeometry", f"margin_{f}", getattr(self, f"margin_{f}"), 0.0,
+                   None if size is None else float(np.min(size)), hi_open=True,
+                   hint=f" (below the sole's {f} extent)")
+        return self
+
+
+@pytree_dataclass
+class StrideLimits:
+    """Reachable landing region of Fig. 4, in the support-foot frame (m).
+
+    ``forward``/``backward``: s_x^max and the backward reach (positive number).
+    ``outward``: s_y^max, the largest lateral distance from the support foot.
+    ``inward``: s_y^min, the smallest lateral distance (leg interference).
+    The region is mirrored for left and right support.
+    """
+
+    forward: float = 0.35
+    backward: float = 0.25
+    outward: float = 0.40
+    inward: float = 0.16
+
+    def validate(self) -> "StrideLimits":
+        _check("StrideLimits", "forward", self.forward, 0.0, 2.0, lo_open=True)
+        _check("StrideLimits", "backward", self.backward, 0.0, 2.0, lo_open=True)
+        _check("StrideLimits", "inward", self.inward, 0.0, 2.0)
+        inward = _concrete(self.inward)
+        _check("StrideLimits", "outward", self.outward,
+               None if inward is None else float(np.max(inward)), 2.0, lo_open=True,
+               hint=" (above inward)")
+        return self
+
+
+@pytree_dataclass
+class Strategies:
+    """On/off switches for ablations (1.0 on, 0.0 off); array leaves, so they can be vmapped.
+
+    The foot-guided ZMP is always on; the others engage in the paper's order.
+    ``fall_mode``: whether a detected fall stops walking (off: detection only records).
+    """
+
+    step_position: float = 1.0
+    step_timing: float = 1.0
+    angular_momentum: float = 1.0
+    fall_detection: float = 1.0
+    fall_mode: float = 1.0
+
+    def validate(self) -> "Strategies":
+        for f in dataclasses.fields(self):
+            _check("Strategies", f.name, getattr(self, f.name), 0.0, 1.0)
+        return self
+
+
+@pytree_dataclass
+class ControllerParams:
+    """Parameters of the balance controller (Sec. II-III). SI units.
+
+    mass: kg. com_height: m above the sole plane (sets omega, Eq. 2).
+    t_min: shortest step time T^min (s, lift-off to lift-off). t_mgn: landing is frozen
+    once the remaining time to touchdown is below T^mgn (s). t_max: longest step time (s).
+    theta_lim: root-posture limit (rad) that bounds the angular-momentum strategy.
+    am_inertia: (x, y) rotational inertia about the COG (kg m^2) that a CMP shift along x
+    (pitch) resp. y (roll) spins up. cmp_limit: largest CMP offset |tau|/(M g) (m).
+    am_return: natural frequency (rad/s) of the return to the reference posture.
+    fall_arm_ratio: detection is armed once |theta| reaches this fraction of theta_lim.
+    """
+
+    mass: float = 67.0
+    com_height: float = 0.70
+    sole: SoleGeometry = dataclasses.field(default_factory=SoleGeometry)
+    stride_limits: StrideLimits = dataclasses.field(default_factory=StrideLimits)
+    t_min: float = 0.5
+    t_mgn: float = 0.2
+    t_max: float = 2.0
+    theta_lim: float = 0.3
+    am_inertia: tuple = (6.0, 6.0)
+    cmp_limit: float = 0.05
+    am_return: float = 3.0
+    fall_arm_ratio: float = 0.9
+    strategies: Strategies = dataclasses.field(default_factory=Strategies)
+
+    def validate(self, gait: "GaitParams | None" = None) -> "ControllerParams":
+        _check("ControllerParams", "mass", self.mass, 0.0, None, lo_open=True)
+        _check("ControllerParams", "com_height", self.com_height, 0.0, 10.0, lo_open=True)
+        self.sole.validate()
+        self.stride_limits.validate()
+        _check("ControllerParams", "t_min", self.t_min, 0.0, None, lo_open=True)
+        _check("ControllerParams", "t_mgn", self.t_mgn, 0.0, None)
+        tmin = _concrete(self.t_min)
+        _check("ControllerParams", "t_max", self.t_max,
+               None if tmin is None else float(np.max(tmin)), None,
+               hint=" (at least t_min)")
+        _check("ControllerParams", "theta_lim", self.theta_lim, 0.0, math.pi / 2)
+        _check("ControllerParams", "am_inertia", self.am_inertia, 0.0, None, lo_open=True)
+        _check("ControllerParams", "cmp_limit", self.cmp_limit, 0.0, 1.0)
+        _check("ControllerParams", "am_return", self.am_return, 0.0, None, lo_open=True)
+        _check("ControllerParams", "fall_arm_ratio", self.fall_arm_ratio, 0.0, 1.0,
+               lo_open=True)
+        self.strategies.validate()
+        if gait is not None:
+            gait.validate()
+            st = _concrete(gait.step_time)
+            if st is not None:
+                _check("ControllerParams", "t_min", self.t_min, 0.0, float(np.min(st)),
+                       lo_open=True, hint=" = (0, GaitParams.step_time]")
+                _check("ControllerParams", "t_max", self.t_max, float(np.max(st)), None,
+                       hint=" (at least GaitParams.step_time)")
+                ds = _concrete(gait.ds_ratio)
+                if ds is not None:
+                    _check("ControllerParams", "t_mgn", self.t_mgn, 0.0,
+                           float(np.min(st * (1.0 - ds))),
+                           hint=" (at most the single-support time)")
+        return self
+
+
+@pytree_dataclass
+class GaitParams:
+    """Nominal gait: stepping on the spot (``step_length = 0``) or forward.
+
+    step_time: one step, lift-off to lift-off, single plus double support (s).
+    ds_ratio: fraction of ``step_time`` spent in double support, in [0, 1).
+    step_length: forward stride per step (m). foot_width: lateral distance between the
+    feet (m).
+    """
+
+    step_time: float = 1.2
+    ds_ratio: float = 0.2
+    step_length: float = 0.0
+    foot_width: float = 0.2
+
+    def validate(self) -> "GaitParams":
+        _check("GaitParams", "step_time", self.step_time, 0.0, 10.0, lo_open=True)
+        _check("GaitParams", "ds_ratio", self.ds_ratio, 0.0, 1.0, hi_open=True)
+        _check("GaitParams", "step_length", self.step_length, -1.0, 1.0)
+        _check("GaitParams", "foot_width", self.foot_width, 0.0, 2.0, lo_open=True)
+        return self
+
+    @property
+    def t_ss(self):
+        """Single-support duration (s)."""
+        return self.step_time * (1.0 - self.ds_ratio)
+
+    @property
+    def t_ds(self):
+        """Double-support duration (s)."""
+        return self.step_time * self.ds_ratio
+
+
+@pytree_dataclass
+class Push:
+    """A horizontal push on the body: a constant force over ``[onset, onset + duration)``.
+
+    magnitude: N (>= 0). direction: rad, 0 = +x (forward), pi/2 = +y (left).
+    onset: s from the start of the rollout. duration: s. height: m above the sole plane
+    where the force is applied (used by the full-body plant; the LIPM ignores it).
+    """
+
+    magnitude: float = 0.0
+    direction: float = 0.0
+    onset: float = 1.0
+    duration: float = 0.1
+    height: float = 1.0
+
+    def validate(self) -> "Push":
+        _check("Push", "magnitude", self.magnitude, 0.0, 1e5)
+        _check("Push", "direction", self.direction, -100.0, 100.0)
+        _check("Push", "onset", self.onset, 0.0, None)
+        _check("Push", "duration", self.duration, 0.0, None)
+        _check("Push", "height", self.height, 0.0, None)
+        return self
+
+    @property
+    def impulse(self):
+        """N s."""
+        return self.magnitude * self.duration

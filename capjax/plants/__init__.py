@@ -1,0 +1,1 @@
+"""Plants the controller runs against: the reduced-order LIPM (``lipm``)."""

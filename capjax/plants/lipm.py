@@ -1,0 +1,241 @@
+"""Closed loop of the controller with a reduced-order plant (point mass, constant height).
+
+The plant is the LIPM of Eq. (1) driven by the controller's CMP (ZMP in the support
+polygon plus the angular-momentum offset, Eq. 31) and the push; feet land where and when
+the controller says. Propagation is exact for piecewise-constant inputs (Eq. 20).
+
+Definition of a fall (``Record.fell``): at some tick the capture point is more than
+``LipmConfig.fall_distance`` (default 1.0 m) from the nearest sole in contact. Every
+capturable state keeps the capture point within the reach of one step plus the Eq. 37/39
+bound (about 0.6 m for the default stride limits), and a capture point outside the
+infinite-step capture region diverges as ``exp(omega t)`` (omega ~ 3.7 1/s), so the
+threshold is crossed within a few tenths of a second of the loss of capturability and
+never by a recoverable rollout. After a fall (or a non-finite state) the plant is frozen
+so that its numbers stay finite; the records are those at that moment.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from capjax import controller as ctl, gait as gait_lib, lipm, momentum
+from capjax._struct import pytree_dataclass
+from capjax.errors import ConfigError
+from capjax.footguided import project_to_box, sole_box
+from capjax.push import push_force
+
+
+@dataclasses.dataclass(frozen=True)
+class LipmConfig:
+    """Static settings of a LIPM rollout (they define shapes; hashable).
+
+    dt: control and plant period (s). duration: rollout length (s).
+    standing_time: initial double support before the first lift-off (s).
+    fall_distance: capture point distance from the nearest sole in contact that counts
+    as a fall (m). record_trajectory: also return per-tick arrays (memory ~ steps).
+    dtype: float dtype of the state.
+    """
+
+    dt: float = 0.005
+    duration: float = 4.0
+    standing_time: float = 0.6
+    fall_distance: float = 1.0
+    record_trajectory: bool = False
+    dtype: str = "float32"
+
+    def __post_init__(self):
+        for name, lo in (("dt", 1e-5), ("duration", 0.0), ("standing_time", 0.0),
+                         ("fall_distance", 0.0)):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > lo):
+                raise ConfigError(f"LipmConfig.{name} = {v!r} must be finite and > {lo:g}")
+        if self.dtype not in ("float32", "float64"):
+            raise ConfigError(f"LipmConfig.dtype = {self.dtype!r} must be 'float32' or 'float64'")
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+
+@pytree_dataclass
+class PlantState:
+    """com, com_vel: (2,) m, m/s. theta, theta_dot: (2,) rad, rad/s. time: s."""
+
+    com: jax.Array
+    com_vel: jax.Array
+    theta: jax.Array
+    theta_dot: jax.Array
+    time: jax.Array
+
+
+@pytree_dataclass
+class Record:
+    """Per-rollout summary, reduced inside the scan (scalars).
+
+    fell, t_fall: truth fall (see module doc) and its time (s, NaN if none).
+    detected, t_detect: fall detected by Sec. III-E and when (s, NaN if none).
+    lead_time: t_fall - t_detect (s, NaN unless both happened).
+    margin: minimum capturability margin over single-support ticks (m; < 0 means the
+    detector's condition was violated at some tick, armed or not).
+    zmp_saturation: max distance (m) the Eq. 17 ZMP was moved by the polygon projection
+    in single support (in double support Eq. 17 grows without bound as T_d nears).
+    step_shift: max distance (m) of a landing target from its plan.
+    time_shortened / time_extended: max shortening / extension of a step's lift-off (s, >= 0).
+    cmp_offset: max |dcmp| (m); theta_max: max |theta| (rad).
+    n_steps: lift-offs. diverged: a non-finite state appeared (the rollout is invalid).
+    """
+
+    fell: jax.Array
+    t_fall: jax.Array
+    detected: jax.Array
+    t_detect: jax.Array
+    lead_time: jax.Array
+    margin: jax.Array
+    zmp_saturation: jax.Array
+    step_shift: jax.Array
+    time_shortened: jax.Array
+    time_extended: jax.Array
+    cmp_offset: jax.Array
+    theta_max: jax.Array
+    n_steps: jax.Array
+    diverged: jax.Array
+
+
+def _norm(v):
+    # sqrt with a safe gradient at 0
+    s = jnp.sum(v * v, axis=-1)
+    return jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+
+
+def _dist_to_contact(p, gs, sole):
+    sup = gs.support
+    swing = 1 - sup
+    lo, hi = sole_box(gs.feet[sup], sup, sole, safe=False)
+    d = _norm(p - project_to_box(p, lo, hi))
+    lo2, hi2 = sole_box(gs.feet[swing], swing, sole, safe=False)
+    d2 = _norm(p - project_to_box(p, lo2, hi2))
+    return jnp.where(gs.landed, jnp.minimum(d, d2), d)
+
+
+def initial_plant_state(gait, config):
+    """COG at rest midway between the feet (m)."""
+    z = jnp.zeros(2, config.dtype)
+    return PlantState(com=z, com_vel=z, theta=z, theta_dot=z, time=jnp.zeros((), config.dtype))
+
+
+def _cast(tree, dtype):
+    return jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)
+        or isinstance(x, float) else x, tree)
+
+
+def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
+    """Run one closed-loop rollout. Returns ``(Record, trajectory or None)``.
+
+    Single-robot and pure: ``jax.vmap`` over pushes and/or parameters outside, ``jax.jit``
+    with ``config`` static, ``jax.grad`` of ``Record.margin`` w.r.t. float parameters.
+    Validation of concrete inputs happens here (it is skipped for traced values).
+    """
+    params.validate(gait)
+    push.validate()
+    dtype = jnp.dtype(config.dtype)
+    params, gait, push = _cast(params, dtype), _cast(gait, dtype), _cast(push, dtype)
+    dt = jnp.asarray(config.dt, dtype)
+    w = lipm.omega(params.com_height)
+    g0 = gait_lib.initial_state(gait, config.standing_time, dtype)
+    p0 = initial_plant_state(gait, config)
+    nan = jnp.asarray(jnp.nan, dtype)
+    r0 = Record(
+        fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
+        lead_time=nan, margin=jnp.asarray(ctl.MARGIN_UNSET, dtype),
+        zmp_saturation=jnp.zeros((), dtype), step_shift=jnp.zeros((), dtype),
+        time_shortened=jnp.zeros((), dtype), time_extended=jnp.zeros((), dtype),
+        cmp_offset=jnp.zeros((), dtype), theta_max=jnp.zeros((), dtype),
+        n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False))
+
+    def tick(carry, _):
+        ps, gs, rec = carry
+        obs = ctl.Observation(ps.com, ps.com_vel, ps.theta, ps.theta_dot)
+        gs1, cmd = ctl.controller_step(params, gait, gs, obs, dt)
+        force = push_force(push, ps.time, dt)
+        # Eq. (1) with the CMP and the push: xdd = w^2 (x - cmp) + F/M, i.e. a shifted CMP.
+        p_eff = cmd.cmp - force / (params.mass * w * w)
+        com1, vel1 = lipm.propagate_com(ps.com, ps.com_vel, p_eff, dt, w)
+        th1, thd1 = momentum.integrate_posture(ps.theta, ps.theta_dot, cmd.dcmp, params, dt)
+        ps1 = PlantState(com1, vel1, th1, thd1, ps.time + dt)
+
+        live = ~(rec.fell | rec.diverged)
+        finite = jnp.all(jnp.isfinite(com1)) & jnp.all(jnp.isfinite(vel1)) & jnp.all(jnp.isfinite(th1))
+        fell_now = live & (_dist_to_contact(cmd.cp, gs, params.sole) > config.fall_distance)
+        diverged_now = live & ~finite
+        detect_now = live & cmd.detected & ~rec.detected
+        t_now = ps.time
+        keep = live & finite & ~fell_now
+        ps_next = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), ps1, ps)
+        gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
+
+        def upd(old, new):
+            return jnp.where(live, new, old)
+
+        rec1 = Record(
+            fell=rec.fell | fell_now,
+            t_fall=jnp.where(fell_now, t_now, rec.t_fall),
+            detected=rec.detected | detect_now,
+            t_detect=jnp.where(detect_now, t_now, rec.t_detect),
+            lead_time=rec.lead_time,
+            margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
+            zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(rec.zmp_saturation, jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp)))),
+            step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, _norm(cmd.target - cmd.nominal))),
+            time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
+            time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
+            cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
+            theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(jnp.abs(ps.theta)))),
+            n_steps=gs_next.steps,
+            diverged=rec.diverged | diverged_now,
+        )
+        out = None
+        if config.record_trajectory:
+            out = dict(time=t_now, com=ps.com, com_vel=ps.com_vel, cp=cmd.cp, zmp=cmd.zmp,
+                       zmp_raw=cmd.zmp_raw, cmp=cmd.cmp, dcmp=cmd.dcmp, theta=ps.theta,
+                       target=cmd.target, nominal=cmd.nominal, feet=gs.feet,
+                       support=gs.support, in_ds=cmd.in_ds, t_step=gs.t,
+                       t_land=cmd.t_land, t_lift=cmd.t_lift, time_shift=cmd.time_shift,
+                       margin=cmd.margin, detected=cmd.detected, armed=cmd.armed,
+                       force=force, fall_mode=gs.fall_mode, live=live)
+        return (ps_next, gs_next, rec1), out
+
+    (_, _, rec), traj = jax.lax.scan(tick, (p0, g0, r0), None, length=config.n_steps)
+    rec = rec.replace(lead_time=jnp.where(rec.fell & rec.detected, rec.t_fall - rec.t_detect, jnp.nan))
+    return rec, traj
+
+
+def simulate_batch(params, gait, pushes, config: LipmConfig = LipmConfig(), params_axes=None):
+    """``vmap`` of :func:`simulate` over a batch of pushes (leading axis of every leaf).
+
+    params_axes: None (shared parameters) or a pytree like ``params`` with 0 on the leaves
+    that are batched alongside the pushes (MJX's in_axes pattern), e.g.
+    ``batch_axes(params, "stride_limits.forward")``.
+    """
+    params.validate(gait)
+    pushes.validate()
+    fn = lambda p, q: simulate(p, gait, q, config)
+    return jax.vmap(fn, in_axes=(params_axes, 0))(params, pushes)
+
+
+def batch_axes(tree, *paths):
+    """An ``in_axes`` pytree: None everywhere but 0 at the dotted ``paths`` ("a.b")."""
+    axes = jax.tree_util.tree_map(lambda _: None, tree)
+
+    def set_path(obj, parts):
+        if not parts:
+            return 0
+        child = getattr(obj, parts[0])
+        return dataclasses.replace(obj, **{parts[0]: set_path(child, parts[1:])})
+
+    for p in paths:
+        axes = set_path(axes, p.split("."))
+    return axes
