@@ -168,18 +168,20 @@ def test_mjx_matches_c(robot):
     d.qpos[:] = robot.qpos0
     d.ctrl[:] = robot.ctrl0
     mujoco.mj_forward(m, d)
-    mx = robots.mjx_model(robot)
-    dx = mjx.put_data(m, d)
 
     @jax.jit
-    def rollout(dx, ctrls):
+    def rollout(mx, dx, ctrls):
         def body(dx, c):
             dx = mjx.step(mx, dx.replace(ctrl=c))
             return dx, dx.qpos
         return jax.lax.scan(body, dx, ctrls)[1]
 
-    with jax.default_matmul_precision("highest"):
-        q_mjx = np.asarray(rollout(dx, jnp.asarray(ctrls, dtype=dx.ctrl.dtype)))
+    # The suite's conftest turns on float64 for closed-form checks; MJX here runs as users
+    # run it, in float32 (the tolerance is set for float32).
+    with jax.enable_x64(False), jax.default_matmul_precision("highest"):
+        mx = robots.mjx_model(robot)
+        dx = mjx.put_data(m, d)
+        q_mjx = np.asarray(rollout(mx, dx, jnp.asarray(ctrls, dtype=dx.ctrl.dtype)))
     q_c = []
     for c in ctrls:
         d.ctrl[:] = c

@@ -1,0 +1,175 @@
+"""Closed-loop behaviour of the controller on the LIPM plant (Sec. II-III, Fig. 2, 5)."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import capjax as cj
+from capjax import lipm
+
+DT = 0.005
+TRAJ = cj.LipmConfig(dt=DT, duration=6.0, dtype="float64", record_trajectory=True)
+SUMMARY = cj.LipmConfig(dt=DT, duration=6.0, dtype="float64")
+B = 64  # one batch size for every batched test: one compilation per config
+
+ZMP_ONLY = cj.Strategies(step_position=0.0, step_timing=0.0, angular_momentum=0.0,
+                         fall_detection=0.0)
+POSITION = cj.Strategies(step_timing=0.0, angular_momentum=0.0, fall_detection=0.0)
+TIMING = cj.Strategies(angular_momentum=0.0, fall_detection=0.0)
+MOMENTUM = cj.Strategies(fall_detection=0.0)
+
+run_one = jax.jit(cj.simulate, static_argnames="config")
+run_batch = jax.jit(cj.simulate_batch, static_argnames=("config", "params_axes"))
+
+
+def pushes(mags, dirs=0.0, onset=1.0, duration=0.1):
+    mags = np.atleast_1d(np.asarray(mags, float))
+    n = len(mags)
+    assert n <= B
+    pad = lambda v: jnp.asarray(np.concatenate([np.broadcast_to(v, (n,)), np.zeros(B - n)]))
+    return cj.Push(magnitude=pad(mags), direction=pad(dirs), onset=pad(onset),
+                   duration=pad(duration), height=pad(1.0)), n
+
+
+def np_tree(tree):
+    """Records as a dict of NumPy arrays; trajectories (dicts) likewise."""
+    if hasattr(tree, "__dataclass_fields__"):
+        tree = vars(tree)
+    return {k: np.asarray(v) for k, v in tree.items()}
+
+
+@functools.lru_cache(maxsize=None)
+def nominal_traj(step_length=0.0, step_time=1.2, ds_ratio=0.2):
+    g = cj.GaitParams(step_length=step_length, step_time=step_time, ds_ratio=ds_ratio)
+    rec, tr = run_one(cj.ControllerParams(), g, cj.Push(), config=TRAJ)
+    return np_tree(rec), np_tree(tr)
+
+
+# ---- Fig. 2 ------------------------------------------------------------------------------
+def test_fig2_capture_point_reaches_support_foot_at_end_of_double_support():
+    """Step 0.2 m, cycle 1.5 s, 20 % double support: at every lift-off the CP is on the
+    new support foot within 1 mm (the lift-off happens on the first 5 ms tick after T_d);
+    the ZMP never needs the polygon projection and stays in the support polygon."""
+    rec, tr = nominal_traj(0.2, 1.5, 0.2)
+    sup = tr["support"]
+    switch = np.nonzero(np.diff(sup))[0] + 1
+    assert len(switch) >= 3
+    for i in switch:
+        foot = tr["feet"][i][sup[i]]
+        assert np.linalg.norm(tr["cp"][i] - foot) < 1e-3
+    assert tr["feet"][switch[-1]][sup[switch[-1]]][0] == pytest.approx(0.2 * (len(switch) - 1), abs=1e-9)
+    np.testing.assert_allclose(tr["zmp"], tr["zmp_raw"], atol=1e-9)
+    sole = cj.SoleGeometry()
+    for i in range(len(sup)):
+        s = sup[i]
+        lo, hi = cj.footguided.sole_box(tr["feet"][i][s], s, sole)
+        lo2, hi2 = cj.footguided.sole_box(tr["feet"][i][1 - s], 1 - s, sole)
+        z = tr["zmp"][i]
+        if tr["in_ds"][i]:
+            q = cj.footguided.project_to_hull(jnp.asarray(z), lo, hi, lo2, hi2)
+        else:
+            q = np.clip(z, lo, hi)
+        assert np.allclose(q, z, atol=1e-12)
+    assert not rec["fell"] and not rec["detected"]
+
+
+@pytest.mark.parametrize("step_length", [0.0, 0.2])
+def test_undisturbed_gait_needs_no_strategy(step_length):
+    rec, tr = nominal_traj(step_length)
+    assert rec["n_steps"] >= 4
+    assert rec["step_shift"] < 1e-9 and rec["time_shortened"] < 1e-9
+    assert rec["time_extended"] < 1e-9 and rec["cmp_offset"] < 1e-9
+    assert rec["zmp_saturation"] < 1e-9 and rec["margin"] > 0.02
+
+
+# ---- Recoverable boundaries (Eq. 24, 25) -------------------------------------------------
+def _impulse_bound(p, g, onset, stride):
+    """Largest impulse-like (one tick) forward push at ``onset`` that the ZMP (stride = 0)
+    or the ZMP plus landing position (stride = s_x^max) can recover, from closed forms.
+
+    The push adds ``F (e^{w dt} - 1)/(M w^2)`` to the CP on the next tick (Eq. 20). With the
+    ZMP held at the front edge up to touchdown and, in double support, at the front edge of
+    the landed foot (the hull's front), the CP relative to the landed foot at lift-off is
+    xi0(F); repeated steps of the same stride at the nominal time converge iff
+    ``xi0 < z_max + s e^{w T_ds} / (e^{w T} - 1)`` (Eq. 25 at the stride limit, applied
+    step after step; with s = 0 it is Eq. 24's "ZMP alone": xi0 < z_max).
+    """
+    _, tr = nominal_traj(0.0, g.step_time, g.ds_ratio)
+    k = int(round(onset / DT))
+    w = float(lipm.omega(p.com_height))
+    zmax = p.sole.front - p.sole.margin_front
+    cp1 = tr["cp"][k + 1][0] - tr["feet"][k + 1][tr["support"][k + 1]][0]
+    to_land = g.t_ss - tr["t_step"][k + 1]
+    per_newton = (np.exp(w * DT) - 1) / (p.mass * w * w)
+    bound = zmax + stride * np.exp(w * g.t_ds) / (np.exp(w * g.step_time) - 1)
+
+    def xi0(f):
+        c = np.exp(w * to_land) * (cp1 + f * per_newton - zmax) + zmax
+        return np.exp(w * g.t_ds) * (c - stride - zmax) + zmax
+
+    # xi0 is affine in f
+    f0, f1 = 0.0, 1000.0
+    a = (xi0(f1) - xi0(f0)) / (f1 - f0)
+    return (bound - xi0(0.0)) / a
+
+
+@pytest.mark.parametrize("ds_ratio", [0.0, 0.2])
+@pytest.mark.parametrize("which,tol", [("zmp", 0.02), ("position", 0.06)])
+def test_recoverable_boundary_matches_closed_form(which, tol, ds_ratio):
+    """Bisected by a grid of 64 pushes around the prediction (1 % apart)."""
+    g = cj.GaitParams(ds_ratio=ds_ratio)
+    strat = ZMP_ONLY if which == "zmp" else POSITION
+    p = cj.ControllerParams(strategies=strat)
+    onset = 1.0
+    stride = 0.0 if which == "zmp" else p.stride_limits.forward
+    f_pred = _impulse_bound(p, g, onset, stride)
+    mags = f_pred * np.linspace(0.7, 1.33, B)
+    batch, n = pushes(mags, onset=onset, duration=DT)
+    rec = np_tree(run_batch(p, g, batch, config=SUMMARY)[0])
+    fell = rec["fell"][:n]
+    assert not fell[0] and fell[-1]
+    # the outcome is monotone in the magnitude: one boundary
+    assert np.all(np.diff(fell.astype(int)) >= 0)
+    f_sim = mags[np.argmax(fell)]
+    assert f_sim == pytest.approx(f_pred, rel=tol)
+    if which == "zmp":
+        assert np.all(rec["step_shift"][:n] < 1e-9)
+
+
+def test_each_added_strategy_never_shrinks_the_recoverable_set():
+    sets = [ZMP_ONLY, POSITION, TIMING, MOMENTUM]
+    stacked = jax.tree_util.tree_map(lambda *x: jnp.repeat(jnp.asarray(x), 16), *sets)
+    p = cj.ControllerParams(strategies=stacked)
+    # 16 pushes: 4 directions x 4 impulses, each run under the 4 strategy sets
+    d, m = np.meshgrid(np.deg2rad([0, 90, 180, 270]), [150.0, 300.0, 450.0, 600.0], indexing="ij")
+    batch, n = pushes(np.tile(m.ravel(), 4), np.tile(d.ravel(), 4), onset=1.0)
+    axes = cj.batch_axes(p, "strategies")
+    rec = np_tree(run_batch(p, cj.GaitParams(), batch, config=SUMMARY, params_axes=axes)[0])
+    ok = ~rec["fell"].reshape(4, 16)
+    for k in range(3):
+        assert np.all(ok[k + 1] >= ok[k]), f"strategy set {k + 1} lost pushes set {k} recovered"
+    assert ok[3].sum() > ok[0].sum()  # and the full set does recover more
+
+
+# ---- Timing (Fig. 5) ---------------------------------------------------------------------
+def test_step_time_extended_for_push_towards_stance_side_and_shortened_forward():
+    p = cj.ControllerParams()
+    # right support runs 0.6-1.56 s: push right (-y) at 0.9 s (17-19 N s), and forward hard
+    batch, n = pushes([170.0, 190.0, 400.0, 500.0], [-np.pi / 2, -np.pi / 2, 0.0, 0.0], onset=0.9)
+    rec = np_tree(run_batch(p, cj.GaitParams(), batch, config=SUMMARY)[0])
+    assert rec["time_extended"][0] > 0.02 and rec["time_extended"][1] > 0.02
+    assert rec["time_shortened"][0] < 1e-9
+    assert rec["time_shortened"][2] > 0.05 and rec["time_shortened"][3] > 0.05
+    assert not rec["fell"][:n].any()
+
+
+def test_extension_respects_t_max_and_shortening_respects_t_min():
+    g = cj.GaitParams()
+    p = cj.ControllerParams(t_max=1.4, t_min=0.7)
+    batch, n = pushes([190.0, 900.0], [-np.pi / 2, 0.0], onset=0.9)
+    rec = np_tree(run_batch(p, g, batch, config=SUMMARY)[0])
+    assert rec["time_extended"][0] <= 1.4 - g.step_time + 1e-9
+    assert rec["time_shortened"][1] <= g.step_time - 0.7 + 1e-9
