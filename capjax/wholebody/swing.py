@@ -1,0 +1,76 @@
+"""Swing-foot trajectories that re-target smoothly, and the swing-foot correction (Sec. III-F).
+
+The swing foot follows a minimum-jerk (quintic) segment recomputed every tick from its
+current position, velocity and acceleration to the current landing target and time, so a
+landing modified mid-swing (position or timing) bends the path without a jump in position,
+velocity or acceleration. Height: up to ``swing_height`` at mid-swing, then down to the
+floor at touchdown, each a minimum-jerk segment.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from capjax._struct import pytree_dataclass
+
+
+def minjerk_coeffs(x0, v0, a0, xf, T):
+    """Quintic from (x0, v0, a0) to (xf, 0, 0) in ``T`` s: coefficients c0..c5."""
+    T = jnp.maximum(T, 1e-6)
+    d = xf - x0
+    c3 = (20.0 * d - 12.0 * v0 * T - 3.0 * a0 * T * T) / (2.0 * T ** 3)
+    c4 = (-30.0 * d + 16.0 * v0 * T + 3.0 * a0 * T * T) / (2.0 * T ** 4)
+    c5 = (12.0 * d - 6.0 * v0 * T - a0 * T * T) / (2.0 * T ** 5)
+    return x0, v0, 0.5 * a0, c3, c4, c5
+
+
+def minjerk_advance(x0, v0, a0, xf, T, dt):
+    """State (x, v, a) ``dt`` s along the quintic to ``xf`` at ``T``; at the target if T <= dt."""
+    c0, c1, c2, c3, c4, c5 = minjerk_coeffs(x0, v0, a0, xf, T)
+    t = dt
+    x = c0 + c1 * t + c2 * t ** 2 + c3 * t ** 3 + c4 * t ** 4 + c5 * t ** 5
+    v = c1 + 2 * c2 * t + 3 * c3 * t ** 2 + 4 * c4 * t ** 3 + 5 * c5 * t ** 4
+    a = 2 * c2 + 6 * c3 * t + 12 * c4 * t ** 2 + 20 * c5 * t ** 3
+    done = T <= dt
+    zero = jnp.zeros_like(x)
+    return jnp.where(done, xf, x), jnp.where(done, zero, v), jnp.where(done, zero, a)
+
+
+def minjerk_blend(tau):
+    """Minimum-jerk blend 10 s^3 - 15 s^4 + 6 s^5 of ``tau`` clipped to [0, 1]."""
+    s = jnp.clip(tau, 0.0, 1.0)
+    return s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+@pytree_dataclass
+class SwingState:
+    """pos, vel, acc: (3,) world m, m/s, m/s^2 of the swing-foot reference.
+    correction: (3,) m, accumulated Eq. 42 offset."""
+
+    pos: object
+    vel: object
+    acc: object
+    correction: object
+
+
+def swing_step(state, target_xy, t, t_land, swing_height, dt):
+    """Advance the swing reference one tick. ``t``: step-local time (s); the swing runs from
+    the start of the step (``t = 0``) to touchdown ``t_land``; apex at the midpoint."""
+    remaining = t_land - t
+    xy, vxy, axy = minjerk_advance(state.pos[:2], state.vel[:2], state.acc[:2], target_xy,
+                                   remaining, dt)
+    t_mid = 0.5 * t_land
+    rising = t < t_mid
+    z_target = jnp.where(rising, swing_height, 0.0)
+    z_T = jnp.where(rising, t_mid - t, remaining)
+    z, vz, az = minjerk_advance(state.pos[2], state.vel[2], state.acc[2], z_target, z_T, dt)
+    return SwingState(pos=jnp.concatenate([xy, z[None]]), vel=jnp.concatenate([vxy, vz[None]]),
+                      acc=jnp.concatenate([axy, az[None]]), correction=state.correction)
+
+
+def swing_correction(correction, p_act_rel, p_ref_rel, k, dt, limit=0.05, rate_limit=0.05):
+    """Eq. (42): ``d/dt dp = k (p_act - p_ref)`` on the swing foot relative to the support
+    foot, as an offset *subtracted* from the reference so the actual foot is driven back
+    onto the planned path; rate and magnitude limited (50 mm/s, 50 mm: facts)."""
+    rate = jnp.clip(k * (p_act_rel - p_ref_rel), -rate_limit, rate_limit)
+    return jnp.clip(correction + rate * dt, -limit, limit)

@@ -1,0 +1,55 @@
+"""Swing-foot trajectories: minimum-jerk re-targeting and the Eq. 42 correction."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from capjax.wholebody import swing
+
+
+def _run(targets, t_lands, dt=0.002, t_end=None, height=0.05):
+    st = swing.SwingState(pos=jnp.zeros(3), vel=jnp.zeros(3), acc=jnp.zeros(3), correction=jnp.zeros(3))
+    step = jax.jit(swing.swing_step)
+    out = []
+    t = 0.0
+    n = int(round((t_end or t_lands) / dt))
+    for k in range(n):
+        tgt, tl = targets(t), t_lands(t) if callable(t_lands) else t_lands
+        st = step(st, jnp.asarray(tgt), t, tl, height, dt)
+        t += dt
+        out.append(np.concatenate([np.asarray(st.pos), np.asarray(st.vel)]))
+    return np.array(out)
+
+
+def test_lands_on_target_at_touchdown_with_zero_velocity():
+    tr = _run(lambda t: [0.3, 0.2], 0.96)
+    np.testing.assert_allclose(tr[-1, :3], [0.3, 0.2, 0.0], atol=1e-9)
+    np.testing.assert_allclose(tr[-1, 3:], 0.0, atol=1e-9)
+    assert tr[:, 2].max() == pytest.approx(0.05, abs=1e-3)  # apex at mid-swing
+
+
+def test_retargeting_mid_swing_is_smooth():
+    """Target and touchdown time change at 0.4 s: position and velocity stay continuous."""
+    dt = 0.002
+    tr = _run(lambda t: [0.1, 0.2] if t < 0.4 else [0.35, 0.16],
+              lambda t: 0.96 if t < 0.4 else 0.7, dt=dt, t_end=0.7)
+    np.testing.assert_allclose(tr[-1, :3], [0.35, 0.16, 0.0], atol=1e-9)
+    dv = np.abs(np.diff(tr[:, 3:], axis=0)).max()
+    dp = np.abs(np.diff(tr[:, :3], axis=0)).max()
+    assert dp < 3.0 * dt  # no position jump (speed < 3 m/s)
+    assert dv < 40.0 * dt  # no velocity jump (acceleration < 40 m/s^2)
+
+
+def test_correction_is_rate_and_magnitude_limited():
+    c = jnp.zeros(3)
+    for _ in range(2000):
+        c = swing.swing_correction(c, jnp.array([0.2, 0.0, 0.0]), jnp.zeros(3), 10.0, 0.002)
+    np.testing.assert_allclose(c, [0.05, 0.0, 0.0])
+    c1 = swing.swing_correction(jnp.zeros(3), jnp.array([0.2, 0, 0]), jnp.zeros(3), 10.0, 0.002)
+    np.testing.assert_allclose(c1[0], 0.05 * 0.002)
+
+
+def test_minjerk_blend_endpoints():
+    np.testing.assert_allclose(swing.minjerk_blend(jnp.array([-1.0, 0.0, 0.5, 1.0, 2.0])),
+                               [0.0, 0.0, 0.5, 1.0, 1.0])
