@@ -35,31 +35,31 @@
     </default>
     <default class="hip_yaw">
       <joint axis="0 0 1" armature="0.05"/>
-      <position kp="500" kv="10" forcerange="-100 100"/>
+      <position kp="2500" kv="50" forcerange="-150 150"/>
     </default>
     <default class="hip_roll">
       <joint axis="1 0 0" armature="0.15"/>
-      <position kp="2000" kv="40" forcerange="-300 300"/>
+      <position kp="10000" kv="200" forcerange="-400 400"/>
     </default>
     <default class="hip_pitch">
       <joint axis="0 1 0" range="-1.8 0.7" armature="0.15"/>
-      <position kp="2000" kv="40" forcerange="-300 300"/>
+      <position kp="10000" kv="200" forcerange="-400 400"/>
     </default>
     <default class="knee">
       <joint axis="0 1 0" range="0.1 2.6" armature="0.15"/>
-      <position kp="2000" kv="40" forcerange="-300 300"/>
+      <position kp="10000" kv="200" forcerange="-400 400"/>
     </default>
     <default class="ankle_pitch">
       <joint axis="0 1 0" range="-1.7 1.0" armature="0.1"/>
-      <position kp="1500" kv="30" forcerange="-200 200"/>
+      <position kp="8000" kv="160" forcerange="-300 300"/>
     </default>
     <default class="ankle_roll">
       <joint axis="1 0 0" range="-0.6 0.6" armature="0.1"/>
-      <position kp="1500" kv="30" forcerange="-150 150"/>
+      <position kp="8000" kv="160" forcerange="-250 250"/>
     </default>
     <default class="waist">
       <joint armature="0.15"/>
-      <position kp="2000" kv="40" forcerange="-300 300"/>
+      <position kp="10000" kv="200" forcerange="-400 400"/>
     </default>
   </default>
 

@@ -34,39 +34,39 @@
     </default>
     <default class="hip_yaw">
       <joint axis="0 0 1" range="-0.8 0.8" armature="0.2"/>
-      <position kp="1500" kv="30" forcerange="-250 250"/>
+      <position kp="6000" kv="120" forcerange="-250 250"/>
     </default>
     <default class="hip_roll">
       <joint axis="1 0 0" armature="0.4"/>
-      <position kp="5000" kv="100" forcerange="-600 600"/>
+      <position kp="20000" kv="400" forcerange="-600 600"/>
     </default>
     <default class="hip_pitch">
       <joint axis="0 1 0" range="-2.0 0.7" armature="0.4"/>
-      <position kp="5000" kv="100" forcerange="-600 600"/>
+      <position kp="20000" kv="400" forcerange="-600 600"/>
     </default>
     <default class="knee">
       <joint axis="0 1 0" range="0.1 2.6" armature="0.4"/>
-      <position kp="5000" kv="100" forcerange="-700 700"/>
+      <position kp="20000" kv="400" forcerange="-700 700"/>
     </default>
     <default class="ankle_pitch">
       <joint axis="0 1 0" range="-1.6 1.0" armature="0.3"/>
-      <position kp="4000" kv="80" forcerange="-500 500"/>
+      <position kp="16000" kv="320" forcerange="-500 500"/>
     </default>
     <default class="ankle_roll">
       <joint axis="1 0 0" range="-0.6 0.6" armature="0.3"/>
-      <position kp="4000" kv="80" forcerange="-400 400"/>
+      <position kp="16000" kv="320" forcerange="-400 400"/>
     </default>
     <default class="waist">
       <joint armature="0.4"/>
-      <position kp="5000" kv="100" forcerange="-600 600"/>
+      <position kp="20000" kv="400" forcerange="-600 600"/>
     </default>
     <default class="shoulder">
       <joint armature="0.1"/>
-      <position kp="1200" kv="24" forcerange="-250 250"/>
+      <position kp="4800" kv="96" forcerange="-250 250"/>
     </default>
     <default class="elbow">
       <joint axis="0 1 0" range="-2.4 0.0" armature="0.08"/>
-      <position kp="800" kv="16" forcerange="-150 150"/>
+      <position kp="3200" kv="64" forcerange="-150 150"/>
     </default>
   </default>
 

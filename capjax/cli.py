@@ -1,0 +1,291 @@
+"""Command line: ``capjax sweep | boundary | plot | spec | bench``.
+
+Examples::
+
+    capjax sweep                                   # the default study -> results/default
+    capjax sweep studies/forward_impulse.toml --out results/forward_impulse
+    capjax boundary studies/ablation.toml --tol 0.25
+    capjax plot results/default/results.nc --out figs
+    capjax spec > my_study.toml                    # the default spec, to edit
+    capjax bench --batches 1024 4096
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+EPILOG = """\
+A sweep writes into --out: spec.toml (the spec, compared on resume), sweep.json and
+chunks/ (finished chunks; an interrupted sweep resumes from them when run again with the
+same spec and --out), results.nc (xarray/netCDF: one dimension per axis), boundary.nc
+(bisected largest recoverable push, if the spec has [boundary]) and the figures
+(region, heatmap_margin, heatmap_outcome, strategy_map, regimes, fall_detection; PNG+PDF).
+Spec format: see studies/README.md or `capjax spec`."""
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--chunk", type=int, default=None, metavar="N",
+                   help="cells per compiled batch (default 1024, rounded up to a multiple "
+                        "of the device count; on resume the stored size)")
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="shard each batch over the first N devices (default: all; on a CPU "
+                        "one host device per core)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from capjax import bench
+    ap = argparse.ArgumentParser(
+        prog="capjax", description="Capturability-based biped push recovery (Kojio et al., "
+        "IROS 2019) in JAX: batched push-recovery sweeps on the LIPM plant.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("sweep", help="run a sweep spec (default: the embedded default study)",
+                       description="Run every cell of SPEC's [axes] (chunked, sharded, "
+                       "resumable), then its [boundary] bisection, write results.nc, "
+                       "boundary.nc and the figures into --out.", epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("spec", nargs="?", default=None, metavar="SPEC",
+                   help="spec file (.toml, .yaml); default: the embedded default study "
+                        "(24 directions x 16 impulses x 2 support sides + boundary of 3 "
+                        "strategy sets)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default: results/<spec name>, i.e. "
+                        "results/default for the default study)")
+    _add_run_options(p)
+    p.add_argument("--max-chunks", type=int, default=None, metavar="N",
+                   help="stop after N chunks (exit status 3; run again to resume)")
+    p.add_argument("--no-boundary", action="store_true", help="skip the [boundary] bisection")
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+
+    p = sub.add_parser("boundary", help="bisect the largest recoverable push of SPEC's "
+                       "[boundary]", description="Batched bisection of the largest "
+                       "recoverable push impulse (or magnitude) for every cell of SPEC's "
+                       "[boundary.axes]; writes boundary.nc and region.png/pdf.")
+    p.add_argument("spec", nargs="?", default=None, metavar="SPEC",
+                   help="spec file with a [boundary] table (default: the default study)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default: results/<spec name>)")
+    p.add_argument("--tol", type=float, default=None,
+                   help="tolerance (N s or N), overrides boundary.tol")
+    _add_run_options(p)
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+
+    p = sub.add_parser("plot", help="figures of a results.nc (and boundary.nc beside it)",
+                       description="Make every figure RESULTS supports (PNG and PDF). A "
+                       "boundary.nc next to RESULTS is used for the region plot.")
+    p.add_argument("results", type=Path, metavar="RESULTS.nc",
+                   help="results.nc or boundary.nc of a sweep")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="directory for the figures (default: beside RESULTS)")
+    p.add_argument("--boundary", type=Path, default=None, metavar="BOUNDARY.nc",
+                   help="boundary results for the region plot (default: boundary.nc beside "
+                        "RESULTS, if any)")
+
+    p = sub.add_parser("spec", help="print the default spec (or check and print SPEC)",
+                       description="Print the embedded default spec as TOML, or load SPEC "
+                       "(checking it) and print it normalised.")
+    p.add_argument("spec", nargs="?", default=None, metavar="SPEC")
+
+    p = sub.add_parser("bench", help="closed-loop steps per second on this device",
+                       description="Closed-loop controller steps per second of batched "
+                       "LIPM rollouts (compile and run time per batch size).")
+    bench.add_arguments(p)
+    return ap
+
+
+def _load(spec_arg):
+    from capjax import sweep
+    return sweep.default_spec() if spec_arg is None else sweep.load_spec(spec_arg)
+
+
+def _out_dir(args, spec) -> Path:
+    return args.out if args.out is not None else Path("results") / spec.name
+
+
+def _same_spec(path: Path, spec) -> bool:
+    from capjax import results
+    if not path.exists():
+        return False
+    try:
+        old = results.load_results(path)
+    except Exception:  # noqa: BLE001 -- unreadable: recompute
+        return False
+    return old.attrs.get("spec") == spec.to_toml()
+
+
+def _timing_line(what, ds) -> str:
+    a = ds.attrs
+    rate = a.get("cells_per_s", float("nan"))
+    unit = "rollouts/s" if "rollouts" in a else "cells/s"
+    return (f"{what}: compile {a['compile_time_s']:.2f} s, run {a['run_time_s']:.2f} s "
+            f"({rate:,.0f} {unit}) on {a['device']}")
+
+
+def _shared_chunk(args, spec):
+    """Chunk size of the sweep: ``--chunk``, or, when the boundary's batch is smaller than
+    the sweep's but not tiny, the boundary's, so both share one compilation."""
+    if args.chunk is not None or spec.boundary is None or args.no_boundary:
+        return args.chunk
+    if (Path(_out_dir(args, spec)) / "sweep.json").exists():
+        return None  # resume: the stored size
+    import jax
+
+    from capjax import sweep
+    ndev = args.devices or len(jax.devices())
+    c_sweep = sweep.effective_chunk(spec.grid().n_cells, None, ndev)
+    c_bound = sweep.effective_chunk(spec.boundary_grid().n_cells, None, ndev)
+    return c_bound if 128 <= c_bound < c_sweep else None
+
+
+#: A compilation costs about as much as this many rollouts (LIPM, CPU; a few seconds).
+COMPILE_COST_ROLLOUTS = 15000
+
+
+def _reuse_sweep_chunk(args, spec, sweep_chunk: int) -> bool:
+    """Whether the bisection should run on the sweep's executable (same LipmConfig and
+    chunk, padded) rather than compile its own: compares padded rollouts (run time is
+    about proportional to the batch) plus one compilation."""
+    import jax
+
+    from capjax import sweep
+    ndev = args.devices or len(jax.devices())
+    n = spec.boundary_grid().n_cells
+    iters = spec.boundary.n_iter + 2
+    own = sweep.effective_chunk(n, args.chunk, ndev)
+    cost_own = iters * -(-n // own) * own + COMPILE_COST_ROLLOUTS
+    cost_reuse = iters * -(-n // sweep_chunk) * sweep_chunk
+    return cost_reuse <= cost_own
+
+
+def cmd_sweep(args) -> int:
+    from capjax import plot, results, sweep
+    spec = _load(args.spec)
+    out = _out_dir(args, spec)
+    progress = not args.no_progress
+    ds = bd = None
+    written = []
+    if spec.axes:
+        n = spec.grid().n_cells
+        print(f"sweep {spec.name!r}: {n} cells ({' x '.join(map(str, spec.grid().shape))} "
+              f"over {', '.join(spec.grid().dims)}), {spec.config.duration:g} s rollouts at "
+              f"dt {spec.config.dt:g} s -> {out}", flush=True)
+        ds = sweep.run_sweep(spec, out, chunk=_shared_chunk(args, spec),
+                             devices=args.devices, max_chunks=args.max_chunks,
+                             progress=progress)
+        written.append(results.save_results(ds, out / "results.nc"))
+        print(_timing_line("sweep", ds), flush=True)
+        nd = ds.attrs["n_diverged"]
+        if nd:
+            print(f"warning: {nd} rollout(s) diverged (marked, excluded from aggregates)")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "spec.toml").write_text(spec.to_toml())
+    if spec.boundary is not None and not args.no_boundary:
+        bpath = out / "boundary.nc"
+        if _same_spec(bpath, spec):
+            bd = results.load_results(bpath)
+            print(f"boundary: {bpath} is up to date")
+        else:
+            n = spec.boundary_grid().n_cells
+            print(f"boundary: bisecting {spec.boundary.over} in [{spec.boundary.low:g}, "
+                  f"{spec.boundary.high:g}] {spec.boundary.units} to {spec.boundary.tol:g} for "
+                  f"{n} cells ({spec.boundary.n_iter + 2} batched iterations)", flush=True)
+            reuse = ds is not None and _reuse_sweep_chunk(args, spec, ds.attrs["chunk"])
+            bd = sweep.run_boundary(spec, chunk=ds.attrs["chunk"] if reuse else args.chunk,
+                                    devices=args.devices, progress=progress,
+                                    exact_chunk=reuse)
+            written.append(results.save_results(bd, bpath))
+            print(_timing_line("boundary", bd), flush=True)
+    if not args.no_plots:
+        written += plot.plot_all(ds, out, boundary=bd)
+    _report(out, written)
+    return 0
+
+
+def cmd_boundary(args) -> int:
+    from capjax import plot, results, sweep
+    spec = _load(args.spec)
+    if spec.boundary is None:
+        from capjax.errors import ConfigError
+        raise ConfigError(f"spec {spec.name!r} has no [boundary] table")
+    if args.tol is not None:
+        raw = dict(spec.raw)
+        raw["boundary"] = {**raw["boundary"], "tol": float(args.tol)}
+        spec = sweep.load_spec(raw)
+    out = _out_dir(args, spec)
+    out.mkdir(parents=True, exist_ok=True)
+    bd = sweep.run_boundary(spec, chunk=args.chunk, devices=args.devices,
+                            progress=not args.no_progress)
+    written = [results.save_results(bd, out / "boundary.nc")]
+    print(_timing_line("boundary", bd))
+    var = bd[f"max_{spec.boundary.over}"]
+    print(f"largest recoverable {spec.boundary.over} ({spec.boundary.units}): min "
+          f"{float(var.min()):.3g}, median {float(var.median()):.3g}, max {float(var.max()):.3g}"
+          f" (tolerance {spec.boundary.tol:g})")
+    if not args.no_plots and "direction" in bd.dims:
+        written += plot.plot_region(bd, out / "region")
+    _report(out, written)
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from capjax import plot, results
+    ds = results.load_results(args.results)
+    out = args.out if args.out is not None else args.results.parent
+    if ds.attrs.get("kind") == "boundary":
+        written = plot.plot_all(None, out, boundary=ds)
+    else:
+        bpath = args.boundary or args.results.parent / "boundary.nc"
+        bd = results.load_results(bpath) if bpath.exists() else None
+        written = plot.plot_all(ds, out, boundary=bd)
+    _report(out, written)
+    return 0
+
+
+def cmd_spec(args) -> int:
+    from capjax import sweep
+    if args.spec is None:
+        sys.stdout.write(sweep.default_spec_text())
+    else:
+        sys.stdout.write(sweep.load_spec(args.spec).to_toml())
+    return 0
+
+
+def _report(out: Path, written) -> None:
+    print(f"wrote into {out}/:")
+    for p in written:
+        print(f"  {p}")
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``capjax`` command; returns the exit status."""
+    from capjax import parallel
+    parallel.use_all_cpu_cores()  # before JAX starts its backends
+    args = build_parser().parse_args(argv)
+    from capjax.errors import CapjaxError
+    from capjax.sweep import SweepInterrupted
+    try:
+        if args.command == "bench":
+            from capjax import bench
+            bench.run(args)
+            return 0
+        return {"sweep": cmd_sweep, "boundary": cmd_boundary, "plot": cmd_plot,
+                "spec": cmd_spec}[args.command](args)
+    except SweepInterrupted as e:
+        print(f"capjax: {e}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("capjax: interrupted; finished chunks are on disk: run the same command "
+              "again to resume", file=sys.stderr)
+        return 130
+    except (CapjaxError, FileNotFoundError) as e:
+        print(f"capjax: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

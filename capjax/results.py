@@ -1,0 +1,344 @@
+"""Sweep results as xarray Datasets: assembly, netCDF I/O, aggregates, derived maps.
+
+A sweep Dataset has one dimension per sweep axis (random axes share ``sample``), the axis
+values as coordinates (with ``units``), one data variable per :class:`capjax.Record` field
+and the resolved push inputs (``push_magnitude`` N, ``push_impulse`` N s, ``push_onset`` s).
+Attributes: the spec (TOML text), package versions, git revision, device, seed, compile
+and run time (s). NaN means "did not happen" (``t_fall``, ``t_detect``, ``lead_time``).
+
+On disk (netCDF-4 via h5netcdf) booleans are int8 with the attribute
+``capjax_dtype = "bool"``; :func:`load_results` turns them back, so a saved Dataset
+round-trips exactly.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import subprocess
+from collections.abc import Mapping
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import xarray as xr
+
+from capjax.sweep import PUSH_AXES, RECORD_FIELDS
+
+__all__ = [
+    "OUTCOMES", "STRATEGY_CATEGORIES", "aggregate", "boundary_from_grid", "build_dataset",
+    "build_boundary_dataset", "load_results", "outcome", "provenance", "save_results",
+    "strategy_used",
+]
+
+#: Codes of :func:`strategy_used` (-1: diverged).
+STRATEGY_CATEGORIES = ("ZMP only", "step position", "step timing", "angular momentum",
+                       "fall detected")
+#: Codes of :func:`outcome` (-1: diverged).
+OUTCOMES = ("recovered", "recovered, fall detected", "fell, detected", "fell, undetected")
+
+_BOOL_ATTR = "capjax_dtype"
+_INPUTS = {"push_magnitude": ("N", "push force"),
+           "push_impulse": ("N s", "push impulse"),
+           "push_onset": ("s", "push onset from the rollout start")}
+
+
+# ---- provenance ---------------------------------------------------------------------------
+
+def _version(pkg: str) -> str:
+    try:
+        return metadata.version(pkg)
+    except metadata.PackageNotFoundError:
+        return "not installed"
+
+
+def _git_revision() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5)
+        if rev.returncode != 0:
+            return "unknown"
+        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
+                                "--untracked-files=no"], capture_output=True, text=True,
+                               timeout=5)
+        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _device_string(devices) -> str:
+    if not devices:
+        return "unknown"
+    d = devices[0]
+    kind = getattr(d, "device_kind", "")
+    return f"{d.platform} {kind} x{len(devices)}".replace("  ", " ")
+
+
+def provenance(spec, timing: Mapping, devices=None) -> dict:
+    """netCDF-safe attributes: spec text, versions, git revision, device, seed, timing."""
+    import capjax
+    attrs = {
+        "title": f"capjax sweep {spec.name!r}",
+        "description": spec.description,
+        "spec": spec.to_toml(),
+        "robot": spec.robot,
+        "plant": spec.plant,
+        "seed": int(spec.seed),
+        "dt_s": float(spec.config.dt),
+        "duration_s": float(spec.config.duration),
+        "standing_time_s": float(spec.config.standing_time),
+        "step_time_s": float(spec.gait.step_time),
+        "t_ss_s": float(spec.gait.t_ss),
+        "capjax_version": capjax.__version__,
+        "jax_version": _version("jax"),
+        "jaxlib_version": _version("jaxlib"),
+        "numpy_version": _version("numpy"),
+        "mujoco_version": _version("mujoco"),
+        "xarray_version": _version("xarray"),
+        "git_revision": _git_revision(),
+        "device": _device_string(devices),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    for k, v in timing.items():
+        attrs[k] = float(v) if isinstance(v, float) else int(v)
+    return attrs
+
+
+# ---- assembly -----------------------------------------------------------------------------
+
+def _coords(grid):
+    return {k: xr.Variable(d, v, attrs) for k, (d, v, attrs) in grid.coords().items()}
+
+
+def _inputs(grid, size=None):
+    cells = np.arange(grid.n_cells)
+    params, push = grid.inputs(cells, size)
+    mag = np.asarray(push.magnitude, float)
+    return {"push_magnitude": mag, "push_impulse": mag * np.asarray(push.duration, float),
+            "push_onset": np.asarray(push.onset, float)}
+
+
+def build_dataset(spec, grid, data: Mapping[str, np.ndarray], timing: Mapping,
+                  devices=None) -> xr.Dataset:
+    """The Dataset of a sweep: ``data`` maps Record fields to arrays of ``grid.shape``."""
+    dims = grid.dims
+    vars_ = {}
+    for k, (units, doc) in RECORD_FIELDS.items():
+        v = np.asarray(data[k])
+        vars_[k] = xr.Variable(dims, v, {"units": units, "long_name": doc} if units else
+                               {"long_name": doc})
+    for k, v in _inputs(grid).items():
+        units, doc = _INPUTS[k]
+        vars_[k] = xr.Variable(dims, v.reshape(grid.shape),
+                               {"units": units, "long_name": doc, "role": "input"})
+    ds = xr.Dataset(vars_, coords=_coords(grid), attrs=provenance(spec, timing, devices))
+    ds.attrs["kind"] = "sweep"
+    ds.attrs["n_diverged"] = int(np.sum(data["diverged"]))
+    return ds
+
+
+def build_boundary_dataset(spec, grid, data: Mapping[str, np.ndarray], timing: Mapping,
+                           devices=None) -> xr.Dataset:
+    """The Dataset of a bisection (:func:`capjax.sweep.run_boundary`)."""
+    b = spec.boundary
+    u = PUSH_AXES[b.over]
+    docs = {f"max_{b.over}": (u, f"largest recoverable push {b.over} (true boundary in "
+                                 f"[value, value + tol))"),
+            "bracket": (u, f"smallest push {b.over} seen to fail"),
+            "recovers_at_high": ("", f"recovered even at {b.over} = high"),
+            "falls_at_low": ("", f"fell already at {b.over} = low"),
+            "diverged": ("", "some bisection rollout diverged (counted as not recovered)")}
+    vars_ = {}
+    for k, v in data.items():
+        units, doc = docs[k]
+        vars_[k] = xr.Variable(grid.dims, np.asarray(v), {"units": units, "long_name": doc}
+                               if units else {"long_name": doc})
+    inp = _inputs(grid, np.zeros(grid.n_cells))
+    vars_["push_onset"] = xr.Variable(grid.dims, inp["push_onset"].reshape(grid.shape),
+                                      {"units": "s", "long_name": _INPUTS["push_onset"][1],
+                                       "role": "input"})
+    ds = xr.Dataset(vars_, coords=_coords(grid), attrs=provenance(spec, timing, devices))
+    ds.attrs.update(kind="boundary", over=b.over, low=float(b.low), high=float(b.high),
+                    tol=float(b.tol), n_iter=int(b.n_iter), units=u)
+    return ds
+
+
+# ---- netCDF -------------------------------------------------------------------------------
+
+def save_results(ds: xr.Dataset, path: str | Path) -> Path:
+    """Write ``ds`` to netCDF-4 (engine h5netcdf) atomically (temp file + rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    out = ds.copy()
+    for k, v in list(out.variables.items()):
+        if v.dtype == bool:
+            out[k] = v.copy(data=v.values.astype(np.int8))
+            out[k].attrs[_BOOL_ATTR] = "bool"
+        elif v.dtype.kind == "U":
+            out[k] = v.copy(data=v.values.astype(object))
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    out.to_netcdf(tmp, engine="h5netcdf")
+    os.replace(tmp, path)
+    return path
+
+
+def load_results(path: str | Path) -> xr.Dataset:
+    """Read a Dataset written by :func:`save_results` (booleans restored), into memory."""
+    with xr.open_dataset(path, engine="h5netcdf") as f:
+        ds = f.load()
+    for k, v in list(ds.variables.items()):
+        if v.attrs.get(_BOOL_ATTR) == "bool":
+            attrs = {a: x for a, x in v.attrs.items() if a != _BOOL_ATTR}
+            new = xr.Variable(v.dims, v.values.astype(bool), attrs)
+            if k in ds.coords:
+                ds = ds.assign_coords({k: new})
+            else:
+                ds[k] = new
+    for k, v in ds.variables.items():
+        v.encoding = {}
+    return ds
+
+
+# ---- aggregates ---------------------------------------------------------------------------
+
+def _as_dataset(data) -> xr.Dataset:
+    if isinstance(data, xr.Dataset):
+        return data
+    if hasattr(data, "__dataclass_fields__"):
+        data = {k: getattr(data, k) for k in data.__dataclass_fields__}
+    arrs = {k: np.asarray(v) for k, v in dict(data).items()}
+    shape = next(iter(arrs.values())).shape
+    dims = tuple(f"dim_{i}" for i in range(len(shape))) if len(shape) != 1 else ("cell",)
+    return xr.Dataset({k: (dims, v) for k, v in arrs.items()})
+
+
+def aggregate(data, dims=None) -> xr.Dataset:
+    """Rates and means over ``dims`` (default all), leaving diverged rollouts out.
+
+    ``data``: a sweep Dataset, a Record (batched) or a mapping of Record-like arrays.
+    Returns ``n_valid``, ``n_diverged``, ``recovery_rate`` (share not fallen),
+    ``detection_rate``, ``false_alarm_rate`` (detections among recovered rollouts),
+    ``missed_fall_rate`` (undetected among falls), ``mean_lead_time`` (s, over detected
+    falls), and ``mean_<field>`` for margin, step_shift, time_shortened, time_extended,
+    cmp_offset, zmp_saturation, theta_max (units of the field).
+    """
+    ds = _as_dataset(data)
+    valid = ~ds["diverged"].astype(bool)
+    fell = ds["fell"].astype(bool)
+    det = ds["detected"].astype(bool)
+    vf = valid.astype(float)
+    n_valid = valid.sum(dims)
+
+    def rate(num, den):
+        d = den.sum(dims)
+        return (num.sum(dims) / d).where(d > 0)
+
+    out = {
+        "n_valid": n_valid,
+        "n_diverged": (~valid).sum(dims),
+        "recovery_rate": rate(vf * ~fell, vf),
+        "detection_rate": rate(vf * det, vf),
+        "false_alarm_rate": rate(vf * (det & ~fell), vf * ~fell),
+        "missed_fall_rate": rate(vf * (fell & ~det), vf * fell),
+    }
+    if "lead_time" in ds:
+        out["mean_lead_time"] = ds["lead_time"].where(valid).mean(dims, skipna=True)
+    for k in ("margin", "step_shift", "time_shortened", "time_extended", "cmp_offset",
+              "zmp_saturation", "theta_max"):
+        if k in ds:
+            out[f"mean_{k}"] = ds[k].where(valid).mean(dims, skipna=True)
+    agg = xr.Dataset(out)
+    for k, v in agg.items():
+        src = k.removeprefix("mean_")
+        if src in ds and "units" in ds[src].attrs:
+            v.attrs["units"] = ds[src].attrs["units"]
+    agg.attrs["note"] = "diverged rollouts excluded"
+    return agg
+
+
+def size_dim(ds: xr.Dataset) -> str | None:
+    """The push-size dimension of a sweep ("impulse" or "magnitude"), if any."""
+    return next((d for d in ("impulse", "magnitude") if d in ds.dims), None)
+
+
+def boundary_from_grid(ds: xr.Dataset, over: str | None = None) -> xr.DataArray:
+    """Largest recoverable push along the ``over`` grid dimension (default: impulse or
+    magnitude): the largest grid value below the first fall, diverged cells skipped; 0 when
+    the smallest value already fails. Units of ``over``."""
+    over = over or size_dim(ds)
+    if over is None:
+        raise ValueError("the Dataset has no impulse or magnitude dimension")
+    fell = ds["fell"].astype(bool)
+    valid = ~ds["diverged"].astype(bool)
+    order = np.argsort(ds[over].values)
+    fell = fell.isel({over: order}).transpose(..., over)
+    valid = valid.isel({over: order}).transpose(..., over)
+    x = ds[over].values[order]
+    f, v = fell.values, valid.values
+    failing = f & v
+    first = np.where(failing.any(-1), failing.argmax(-1), f.shape[-1])
+    ok = (~f) & v & (np.arange(f.shape[-1]) < first[..., None])
+    best = np.where(ok.any(-1), x[np.where(ok, np.arange(f.shape[-1]), -1).max(-1)], 0.0)
+    da = xr.DataArray(best, dims=fell.dims[:-1],
+                      coords={k: c for k, c in fell.coords.items() if over not in c.dims})
+    da.name = f"max_{over}"
+    da.attrs = {"units": ds[over].attrs.get("units", ""),
+                "long_name": f"largest recoverable push {over} (grid)"}
+    return da
+
+
+def _engaged(ds, dt, shift_tol, cmp_tol):
+    dt = float(ds.attrs.get("dt_s", 0.005)) if dt is None else dt
+    pos = ds["step_shift"] > shift_tol
+    tim = (ds["time_shortened"] > dt) | (ds["time_extended"] > dt)
+    am = ds["cmp_offset"] > cmp_tol
+    return pos, tim, am
+
+
+def strategy_used(ds: xr.Dataset, dt: float | None = None, shift_tol: float = 1e-3,
+                  cmp_tol: float = 1e-3) -> xr.DataArray:
+    """Highest strategy each rollout needed, coded as :data:`STRATEGY_CATEGORIES`:
+    0 ZMP only, 1 step position (step_shift > ``shift_tol`` = 1 mm), 2 step timing (a
+    step time changed by more than one tick ``dt``, s; default the sweep's dt), 3 angular
+    momentum (cmp_offset > ``cmp_tol`` = 1 mm), 4 fall detected; -1 diverged."""
+    pos, tim, am = _engaged(ds, dt, shift_tol, cmp_tol)
+    cat = xr.zeros_like(ds["margin"], dtype=np.int8)
+    cat = xr.where(pos, 1, cat)
+    cat = xr.where(tim, 2, cat)
+    cat = xr.where(am, 3, cat)
+    cat = xr.where(ds["detected"].astype(bool), 4, cat)
+    cat = xr.where(ds["diverged"].astype(bool), -1, cat).astype(np.int8)
+    cat.name = "strategy"
+    cat.attrs = {"flag_values": list(range(len(STRATEGY_CATEGORIES))),
+                 "flag_meanings": " | ".join(STRATEGY_CATEGORIES)}
+    return cat
+
+
+#: Labels of :func:`strategy_combination` codes 0-8.
+COMBINATIONS = ("ZMP only", "position", "timing", "position + timing", "AM",
+                "position + AM", "timing + AM", "position + timing + AM", "fall detected")
+
+
+def strategy_combination(ds: xr.Dataset, dt: float | None = None, shift_tol: float = 1e-3,
+                         cmp_tol: float = 1e-3) -> xr.DataArray:
+    """Which strategies engaged together (thresholds as :func:`strategy_used`):
+    bit 0 step position, bit 1 step timing, bit 2 angular momentum (AM); 8 fall
+    detected; -1 diverged. Labels: :data:`COMBINATIONS`."""
+    pos, tim, am = _engaged(ds, dt, shift_tol, cmp_tol)
+    code = pos.astype(np.int8) + 2 * tim.astype(np.int8) + 4 * am.astype(np.int8)
+    code = xr.where(ds["detected"].astype(bool), 8, code)
+    code = xr.where(ds["diverged"].astype(bool), -1, code).astype(np.int8)
+    code.name = "strategy_combination"
+    return code
+
+
+def outcome(ds: xr.Dataset) -> xr.DataArray:
+    """Outcome codes (:data:`OUTCOMES`): 0 recovered, 1 recovered but a fall was detected,
+    2 fell and detected, 3 fell undetected; -1 diverged."""
+    fell = ds["fell"].astype(bool)
+    det = ds["detected"].astype(bool)
+    code = xr.where(fell, xr.where(det, 2, 3), xr.where(det, 1, 0))
+    code = xr.where(ds["diverged"].astype(bool), -1, code).astype(np.int8)
+    code.name = "outcome"
+    return code

@@ -1,0 +1,1155 @@
+"""Push-recovery parameter sweeps: spec files, chunked resumable execution, bisection.
+
+A sweep is described by a :class:`SweepSpec` (TOML or YAML; see ``studies/README.md``)::
+
+    name = "forward"
+    robot = "chidori"          # a label for the LIPM plant (any of robots.available_robots())
+    plant = "lipm"
+    seed = 0                   # for random axes
+
+    [simulation]               # capjax.LipmConfig fields (s)
+    dt = 0.005
+    duration = 5.0
+
+    [gait]                     # capjax.GaitParams fields
+    step_time = 1.2
+
+    [params]                   # capjax.ControllerParams overrides (nested tables)
+    t_min = 0.5
+    [params.stride_limits]
+    forward = 0.35
+
+    [push]                     # fixed push settings that no axis overrides
+    direction = 0.0            # deg
+    duration = 0.1             # s
+    support = "right"          # with phase: onset inside a single support
+    step = 0
+
+    [axes]                     # one dimension each, in this order
+    impulse = {start = 0.0, stop = 60.0, num = 61}     # N s (magnitude = impulse/duration)
+    phase = {values = [0.25, 0.5, 0.75]}              # fraction of single support
+    "stride_limits.forward" = {random = {low = 0.2, high = 0.4}, num = 8}
+
+    [boundary]                 # optional: bisection of the largest recoverable push
+    over = "impulse"           # or "magnitude"
+    low = 0.0
+    high = 80.0
+    tol = 0.5                  # N s (N for magnitude)
+    [boundary.axes]
+    direction = {start = -180.0, stop = 165.0, num = 24}
+    strategy_set = {values = ["zmp", "position", "full"]}
+
+Axes are grids (``values`` or ``start/stop/num``, inclusive) or random samples
+(``random = {low, high}, num``, uniform, drawn with ``seed``). All random axes share one
+``sample`` dimension (Monte-Carlo: ``num`` joint draws, so they must agree on ``num``).
+
+Push axes: ``magnitude`` (N) or ``impulse`` (N s), ``direction`` (deg, 0 = forward,
+90 = left), ``onset`` (s from the rollout start) or ``phase`` (0-1 inside the single
+support given by ``support`` = "right"/"left" and ``step``, the occurrence of that support
+side, 0 = first), ``duration`` (s), ``height`` (m). ``support`` and ``step`` may be axes too.
+With a phase, ``onset = standing_time + k step_time + phase t_ss`` where
+``k = 2 step + (support == "left")`` (walking starts on right support).
+
+Parameter axes: any float leaf of :class:`capjax.ControllerParams` by dotted path
+(``"t_min"``, ``"stride_limits.forward"``, ``"strategies.angular_momentum"``,
+``"am_inertia"`` (both entries) or ``"am_inertia.0"``). ``strategy_set`` takes values
+among :data:`STRATEGY_SETS` (cumulative ablation: zmp < position < timing < momentum < full).
+
+Execution (:func:`run_sweep`): the grid is flattened to cells and cut into fixed-size
+chunks (a multiple of the device count), every chunk runs the same jitted, sharded batch
+(all ControllerParams leaves are batched, so one compilation serves every sweep with the
+same :class:`capjax.LipmConfig` and chunk size), and each finished chunk is written at
+once to ``<out>/chunks/chunk_NNNNN.npz`` (atomic rename). Running again with the same out
+dir and spec resumes where it stopped. Host I/O stays outside jitted code.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from capjax.errors import ConfigError
+from capjax.params import ControllerParams, GaitParams, Push, Strategies
+
+__all__ = [
+    "Axis", "BoundarySpec", "Grid", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS",
+    "SweepSpec", "SweepInterrupted", "default_spec", "find_boundary", "load_spec",
+    "param_paths", "run_boundary", "run_sweep", "strategies_for",
+]
+
+# ---- vocabulary ---------------------------------------------------------------------------
+
+#: Push axes and their units in spec files.
+PUSH_AXES: dict[str, str] = {
+    "magnitude": "N", "impulse": "N s", "direction": "deg", "onset": "s", "phase": "1",
+    "support": "", "step": "", "duration": "s", "height": "m",
+}
+_PUSH_DOC = {
+    "magnitude": "push force", "impulse": "push impulse (force x duration)",
+    "direction": "push direction (0 = forward, 90 = left)",
+    "onset": "push onset from the rollout start",
+    "phase": "push onset as a fraction of the single support",
+    "support": "support foot during the push", "step": "occurrence of that support side",
+    "duration": "push duration", "height": "push height above the soles",
+}
+
+#: Cumulative ablation sets: name -> (step_position, step_timing, angular_momentum,
+#: fall_detection). ``fall_mode`` keeps the base value.
+STRATEGY_SETS: dict[str, tuple[float, float, float, float]] = {
+    "zmp": (0.0, 0.0, 0.0, 0.0),
+    "position": (1.0, 0.0, 0.0, 0.0),
+    "timing": (1.0, 1.0, 0.0, 0.0),
+    "momentum": (1.0, 1.0, 1.0, 0.0),
+    "full": (1.0, 1.0, 1.0, 1.0),
+}
+STRATEGY_LABELS = {
+    "zmp": "ZMP only", "position": "ZMP + step position",
+    "timing": "ZMP + position + timing", "momentum": "ZMP + position + timing + AM",
+    "full": "full (+ fall detection)",
+}
+
+#: Record fields: (units, description).
+RECORD_FIELDS: dict[str, tuple[str, str]] = {
+    "fell": ("", "fall (capture point beyond fall_distance from the soles)"),
+    "t_fall": ("s", "time of the fall (NaN: no fall)"),
+    "detected": ("", "fall detected by the controller (Sec. III-E)"),
+    "t_detect": ("s", "time of the detection (NaN: none)"),
+    "lead_time": ("s", "t_fall - t_detect (NaN unless both happened)"),
+    "margin": ("m", "minimum capturability margin over single support"),
+    "zmp_saturation": ("m", "largest ZMP projection distance in single support"),
+    "step_shift": ("m", "largest landing shift from the plan"),
+    "time_shortened": ("s", "largest step-time shortening"),
+    "time_extended": ("s", "largest step-time extension"),
+    "cmp_offset": ("m", "largest CMP offset (angular momentum)"),
+    "theta_max": ("rad", "largest root posture angle"),
+    "n_steps": ("", "lift-offs"),
+    "diverged": ("", "non-finite state: rollout invalid, excluded from aggregates"),
+}
+
+_PARAM_UNITS = {
+    "mass": "kg", "com_height": "m", "t_min": "s", "t_mgn": "s", "t_max": "s",
+    "theta_lim": "rad", "am_inertia": "kg m^2", "cmp_limit": "m", "am_return": "rad/s",
+    "fall_arm_ratio": "1", "sole": "m", "stride_limits": "m", "strategies": "1",
+}
+
+_TOP_KEYS = ("name", "description", "robot", "plant", "seed", "simulation", "gait",
+             "params", "push", "axes", "boundary")
+_SIM_KEYS = ("dt", "duration", "standing_time", "fall_distance", "dtype")
+_GAIT_KEYS = tuple(f.name for f in dataclasses.fields(GaitParams))
+_PLANTS = ("lipm", "mjx")
+DEFAULT_CHUNK = 1024
+
+
+def _fmt_allowed(names) -> str:
+    return ", ".join(repr(n) for n in names)
+
+
+def param_paths() -> tuple[str, ...]:
+    """Dotted paths of every float leaf of :class:`ControllerParams` (sweepable)."""
+    out = []
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            p = prefix + f.name
+            if dataclasses.is_dataclass(v):
+                walk(v, p + ".")
+            elif isinstance(v, tuple):
+                out.append(p)
+                out.extend(f"{p}.{i}" for i in range(len(v)))
+            else:
+                out.append(p)
+
+    walk(ControllerParams(), "")
+    return tuple(out)
+
+
+def param_units(path: str) -> str:
+    return _PARAM_UNITS.get(path.split(".")[0], "")
+
+
+def strategies_for(name: str, base: Strategies | None = None) -> Strategies:
+    """The :class:`Strategies` of an ablation set (``fall_mode`` from ``base``)."""
+    if name not in STRATEGY_SETS:
+        raise ConfigError(f"strategy_set {name!r} is unknown: allowed values are "
+                          f"{_fmt_allowed(STRATEGY_SETS)}")
+    base = base or Strategies()
+    sp, st, am, fd = STRATEGY_SETS[name]
+    return dataclasses.replace(base, step_position=sp, step_timing=st, angular_momentum=am,
+                               fall_detection=fd)
+
+
+# ---- axes ---------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Axis:
+    """One sweep axis. ``values`` are in spec-file units (deg for direction).
+
+    kind: "push", "param" or "strategy". random: drawn uniformly (joins the ``sample``
+    dimension).
+    """
+
+    name: str
+    values: tuple
+    kind: str
+    units: str
+    random: bool = False
+
+    @property
+    def array(self) -> np.ndarray:
+        if self.name in ("support", "strategy_set"):
+            return np.array(self.values, dtype=object)
+        if self.name == "step":
+            return np.asarray(self.values, dtype=np.int64)
+        return np.asarray(self.values, dtype=np.float64)
+
+
+def _num(where: str, v, integer=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(f"{where} = {v!r} must be a number")
+    if integer:
+        if int(v) != v:
+            raise ConfigError(f"{where} = {v!r} must be an integer")
+        return int(v)
+    return float(v)
+
+
+def _axis_kind(name: str) -> tuple[str, str]:
+    if name in PUSH_AXES:
+        return "push", PUSH_AXES[name]
+    if name == "strategy_set":
+        return "strategy", ""
+    if name in param_paths():
+        return "param", param_units(name)
+    raise ConfigError(
+        f"unknown axis {name!r}: allowed axes are the push axes {_fmt_allowed(PUSH_AXES)}, "
+        f"'strategy_set', and the ControllerParams leaves {_fmt_allowed(param_paths())}")
+
+
+def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis:
+    kind, units = _axis_kind(name)
+    w = f"{where}.{name}"
+    if not isinstance(d, Mapping):
+        if isinstance(d, (list, tuple)):
+            d = {"values": list(d)}
+        else:
+            raise ConfigError(f"{w} = {d!r} must be a table: {{values = [...]}}, "
+                              f"{{start, stop, num}} or {{random = {{low, high}}, num}}")
+    keys = set(d)
+    forms = {"values": {"values"}, "range": {"start", "stop", "num"},
+             "random": {"random", "num"}}
+    form = next((f for f, k in forms.items() if keys == k), None)
+    if form is None:
+        raise ConfigError(f"{w} has keys {sorted(keys)}: expected exactly one of "
+                          f"{{values}}, {{start, stop, num}} or {{random, num}}")
+    categorical = name in ("support", "strategy_set")
+    if categorical and form != "values":
+        raise ConfigError(f"{w}: a {name!r} axis takes {{values = [...]}} only")
+    if form == "values":
+        vals = d["values"]
+        if not isinstance(vals, (list, tuple)) or len(vals) == 0:
+            raise ConfigError(f"{w}: empty range (values = {vals!r}): need at least one value")
+        if name == "support":
+            for v in vals:
+                if v not in ("right", "left"):
+                    raise ConfigError(f"{w}: support {v!r} must be 'right' or 'left'")
+            values = tuple(vals)
+        elif name == "strategy_set":
+            for v in vals:
+                if v not in STRATEGY_SETS:
+                    raise ConfigError(f"{w}: strategy_set {v!r} is unknown: allowed values are "
+                                      f"{_fmt_allowed(STRATEGY_SETS)}")
+            values = tuple(vals)
+        else:
+            values = tuple(_num(f"{w}.values[{i}]", v, integer=name == "step")
+                           for i, v in enumerate(vals))
+        if len(set(values)) != len(values):
+            raise ConfigError(f"{w}: values repeat ({list(values)})")
+        return Axis(name, values, kind, units)
+    num = _num(f"{w}.num", d["num"], integer=True)
+    if num < 1:
+        raise ConfigError(f"{w}: empty range (num = {num}): need num >= 1")
+    if name == "step":
+        raise ConfigError(f"{w}: a 'step' axis takes {{values = [...]}} (integers)")
+    if form == "range":
+        a, b = _num(f"{w}.start", d["start"]), _num(f"{w}.stop", d["stop"])
+        if num > 1 and a == b:
+            raise ConfigError(f"{w}: empty range (start = stop = {a:g} with num = {num})")
+        # rounded to 12 decimals so that e.g. 0.15 and 0.0 are exact coordinates
+        return Axis(name, tuple(float(x) for x in np.round(np.linspace(a, b, num), 12)),
+                    kind, units)
+    r = d["random"]
+    if not isinstance(r, Mapping) or set(r) != {"low", "high"}:
+        raise ConfigError(f"{w}.random must be a table {{low, high}}, got {r!r}")
+    lo, hi = _num(f"{w}.random.low", r["low"]), _num(f"{w}.random.high", r["high"])
+    if not hi > lo:
+        raise ConfigError(f"{w}: empty range (random.low = {lo:g} >= random.high = {hi:g})")
+    return Axis(name, tuple(float(x) for x in rng.uniform(lo, hi, num)), kind, units,
+                random=True)
+
+
+def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
+    if table is None:
+        return ()
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[{where}] must be a table of axes")
+    axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in table.items())
+    names = [a.name for a in axes]
+    for a, b in (("magnitude", "impulse"), ("onset", "phase"), ("onset", "support"),
+                 ("onset", "step")):
+        if a in names and b in names:
+            raise ConfigError(f"[{where}]: axes {a!r} and {b!r} exclude each other")
+    if "strategy_set" in names and any(n.startswith("strategies.") for n in names):
+        raise ConfigError(f"[{where}]: axis 'strategy_set' excludes 'strategies.*' axes")
+    if "am_inertia" in names and any(n.startswith("am_inertia.") for n in names):
+        raise ConfigError(f"[{where}]: axis 'am_inertia' excludes 'am_inertia.N' axes")
+    nums = {a.name: len(a.values) for a in axes if a.random}
+    if len(set(nums.values())) > 1:
+        raise ConfigError(f"[{where}]: random axes share one 'sample' dimension and must "
+                          f"have the same num, got {nums}")
+    for a in axes:
+        _check_axis_range(a, where)
+    return axes
+
+
+def _check_axis_range(a: Axis, where: str) -> None:
+    if a.kind != "push" or a.name == "support":
+        return
+    v = a.array.astype(float)
+    w = f"axis {where}.{a.name!r}"
+    if not np.all(np.isfinite(v)):
+        raise ConfigError(f"{w}: values must be finite")
+    checks = {"magnitude": (0, "N"), "impulse": (0, "N s"), "onset": (0, "s"),
+              "duration": (0, "s"), "height": (0, "m"), "step": (0, "")}
+    if a.name in checks and np.any(v < 0):
+        lo, u = checks[a.name]
+        raise ConfigError(f"{w}: {v[v < 0][0]:g} {u} is negative: {a.name} must be >= 0 {u}")
+    if a.name == "phase" and np.any((v < 0) | (v > 1)):
+        raise ConfigError(f"{w}: phase must be in [0, 1] (fraction of the single support)")
+
+
+# ---- the spec -----------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class BoundarySpec:
+    """Bisection of the largest recoverable ``over`` ("impulse", N s, or "magnitude", N)
+    in ``[low, high]`` to ``tol`` for every cell of ``axes``."""
+
+    over: str = "impulse"
+    low: float = 0.0
+    high: float = 80.0
+    tol: float = 0.5
+    axes: tuple[Axis, ...] = ()
+
+    @property
+    def units(self) -> str:
+        return PUSH_AXES[self.over]
+
+    @property
+    def n_iter(self) -> int:
+        return max(0, math.ceil(math.log2((self.high - self.low) / self.tol)))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SweepSpec:
+    """A parsed, validated sweep. Build with :func:`load_spec`; ``raw`` is the source
+    mapping (dumped as ``spec.toml`` by :meth:`to_toml`)."""
+
+    name: str
+    description: str
+    robot: str
+    plant: str
+    seed: int
+    config: Any  # capjax.LipmConfig
+    gait: GaitParams
+    params: ControllerParams
+    push: Mapping[str, Any]
+    axes: tuple[Axis, ...]
+    boundary: BoundarySpec | None
+    raw: Mapping[str, Any]
+
+    def __eq__(self, other):
+        return isinstance(other, SweepSpec) and _canon(self.raw) == _canon(other.raw)
+
+    def to_toml(self) -> str:
+        return dumps_toml(self.raw)
+
+    def to_json(self) -> str:
+        return json.dumps(_canon(self.raw), sort_keys=True)
+
+    def grid(self) -> "Grid":
+        return Grid(self, self.axes)
+
+    def boundary_grid(self) -> "Grid":
+        if self.boundary is None:
+            raise ConfigError(f"spec {self.name!r} has no [boundary] table")
+        return Grid(self, self.boundary.axes, over=self.boundary.over)
+
+
+def _canon(x):
+    """JSON-able canonical form: numbers as floats where they are floats, keys sorted."""
+    if isinstance(x, Mapping):
+        return {str(k): _canon(v) for k, v in sorted(x.items())}
+    if isinstance(x, (list, tuple)):
+        return [_canon(v) for v in x]
+    return x
+
+
+def _check_keys(where: str, table: Any, allowed: Sequence[str]) -> Mapping:
+    if table is None:
+        return {}
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[{where}] must be a table, got {table!r}")
+    for k in table:
+        if k not in allowed:
+            raise ConfigError(f"unknown key {where}.{k}: allowed keys are {_fmt_allowed(allowed)}")
+    return table
+
+
+def _override(obj, table: Mapping, where: str):
+    """Apply a nested mapping of overrides to a (nested) frozen dataclass."""
+    names = [f.name for f in dataclasses.fields(obj)]
+    _check_keys(where, table, names)
+    changes = {}
+    for k, v in table.items():
+        cur = getattr(obj, k)
+        if dataclasses.is_dataclass(cur):
+            if not isinstance(v, Mapping):
+                raise ConfigError(f"{where}.{k} must be a table of {_fmt_allowed(f.name for f in dataclasses.fields(cur))}")
+            changes[k] = _override(cur, v, f"{where}.{k}")
+        elif isinstance(cur, tuple):
+            if not isinstance(v, (list, tuple)) or len(v) != len(cur):
+                raise ConfigError(f"{where}.{k} = {v!r} must be a list of {len(cur)} numbers")
+            changes[k] = tuple(_num(f"{where}.{k}[{i}]", x) for i, x in enumerate(v))
+        else:
+            changes[k] = _num(f"{where}.{k}", v)
+    return dataclasses.replace(obj, **changes)
+
+
+def _parse_push(table: Mapping) -> dict[str, Any]:
+    allowed = tuple(PUSH_AXES)
+    table = dict(_check_keys("push", table, allowed))
+    for a, b in (("magnitude", "impulse"), ("onset", "phase")):
+        if a in table and b in table:
+            raise ConfigError(f"push.{a} and push.{b} exclude each other")
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        if k == "support":
+            if v not in ("right", "left"):
+                raise ConfigError(f"push.support = {v!r} must be 'right' or 'left'")
+            out[k] = v
+        else:
+            out[k] = _num(f"push.{k}", v, integer=k == "step")
+            _check_axis_range(Axis(k, (out[k],), "push", PUSH_AXES[k]), "push")
+    return out
+
+
+def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
+    """Parse a spec from a ``.toml``/``.yaml``/``.yml`` path, a TOML string or a mapping.
+
+    Raises:
+        ConfigError: unknown key, axis, robot or plant; empty range; a value out of range
+            (the message names it and what is allowed).
+    """
+    if isinstance(source, Mapping):
+        raw = dict(source)
+    else:
+        p = Path(source) if not (isinstance(source, str) and "\n" in source) else None
+        if p is not None and p.suffix in (".yaml", ".yml"):
+            try:
+                import yaml
+            except ImportError as e:  # optional: TOML needs nothing beyond the stdlib
+                raise ConfigError(f"{p}: reading YAML specs needs PyYAML "
+                                  f"(pip install pyyaml), or write the spec as TOML") from e
+            if not p.is_file():
+                raise ConfigError(f"spec file {p} does not exist")
+            try:
+                raw = yaml.safe_load(p.read_text())
+            except yaml.YAMLError as e:
+                raise ConfigError(f"{p}: not valid YAML ({e})") from e
+        elif p is not None:
+            if not p.is_file():
+                raise ConfigError(f"spec file {p} does not exist")
+            try:
+                raw = tomllib.loads(p.read_text())
+            except tomllib.TOMLDecodeError as e:
+                raise ConfigError(f"{p}: not valid TOML ({e})") from e
+        else:
+            try:
+                raw = tomllib.loads(source)
+            except tomllib.TOMLDecodeError as e:
+                raise ConfigError(f"spec: not valid TOML ({e})") from e
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"a spec must be a table of {_fmt_allowed(_TOP_KEYS)}")
+    raw = _plain(raw)
+    return _build_spec(raw)
+
+
+def _plain(x):
+    if isinstance(x, Mapping):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    return x
+
+
+def _build_spec(raw: dict) -> SweepSpec:
+    from capjax.plants.lipm import LipmConfig
+    from capjax.robots import available_robots
+
+    _check_keys("spec", raw, _TOP_KEYS)
+    robot = raw.get("robot", "chidori")
+    robots = available_robots()
+    if robot not in robots:
+        raise ConfigError(f"unknown robot {robot!r}: available robots are "
+                          f"{_fmt_allowed(robots) or '(none)'}")
+    plant = raw.get("plant", "lipm")
+    if plant == "mjx":
+        raise ConfigError("plant 'mjx': the MJX full-body plant is not available in this "
+                          "version of capjax; allowed plants: 'lipm'")
+    if plant not in _PLANTS:
+        raise ConfigError(f"unknown plant {plant!r}: allowed plants are 'lipm' ('mjx' is "
+                          f"planned)")
+    seed = _num("seed", raw.get("seed", 0), integer=True)
+    name = str(raw.get("name", "sweep"))
+
+    sim = dict(_check_keys("simulation", raw.get("simulation"), _SIM_KEYS))
+    for k in ("dt", "duration", "standing_time", "fall_distance"):
+        if k in sim:
+            sim[k] = _num(f"simulation.{k}", sim[k])
+            if not sim[k] > 0:
+                raise ConfigError(f"simulation.{k} = {sim[k]:g} s must be > 0"
+                                  + (" (negative duration)" if k == "duration" else ""))
+    config = LipmConfig(**sim)
+
+    gait = _override(GaitParams(), _check_keys("gait", raw.get("gait"), _GAIT_KEYS), "gait")
+    gait.validate()
+    params = _override(ControllerParams(), raw.get("params") or {}, "params")
+    params.validate(gait)
+    push = _parse_push(raw.get("push") or {})
+
+    rng = np.random.default_rng(seed)
+    axes = _parse_axes(raw.get("axes"), rng, "axes")
+    boundary = None
+    if raw.get("boundary") is not None:
+        b = _check_keys("boundary", raw["boundary"], ("over", "low", "high", "tol", "axes"))
+        over = b.get("over", "impulse")
+        if over not in ("impulse", "magnitude"):
+            raise ConfigError(f"boundary.over = {over!r} must be 'impulse' or 'magnitude'")
+        low = _num("boundary.low", b.get("low", 0.0))
+        high = _num("boundary.high", b.get("high", 80.0 if over == "impulse" else 800.0))
+        tol = _num("boundary.tol", b.get("tol", 0.5 if over == "impulse" else 5.0))
+        if low < 0 or not high > low:
+            raise ConfigError(f"boundary: empty range [low = {low:g}, high = {high:g}] "
+                              f"{PUSH_AXES[over]}: need 0 <= low < high")
+        if not tol > 0:
+            raise ConfigError(f"boundary.tol = {tol:g} must be > 0")
+        baxes = _parse_axes(b.get("axes"), rng, "boundary.axes")
+        for a in baxes:
+            if a.name in ("impulse", "magnitude"):
+                raise ConfigError(f"boundary.axes.{a.name}: the boundary bisects over "
+                                  f"{over!r}; it cannot also be an axis")
+        boundary = BoundarySpec(over, low, high, tol, baxes)
+    if not axes and boundary is None:
+        raise ConfigError("a spec needs an [axes] table, a [boundary] table or both")
+    spec = SweepSpec(name=name, description=str(raw.get("description", "")), robot=robot,
+                     plant=plant, seed=seed, config=config, gait=gait, params=params,
+                     push=push, axes=axes, boundary=boundary, raw=raw)
+    # resolve the push of every cell once now, so errors show before any compilation
+    if axes:
+        spec.grid().validate()
+    if boundary is not None:
+        spec.boundary_grid().validate()
+    return spec
+
+
+def default_spec() -> SweepSpec:
+    """The embedded default study (``capjax/data/default.toml``)."""
+    return load_spec(default_spec_text())
+
+
+def default_spec_text() -> str:
+    return resources.files("capjax").joinpath("data/default.toml").read_text()
+
+
+# ---- TOML output --------------------------------------------------------------------------
+
+def _toml_key(k: str) -> str:
+    import re
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise ConfigError(f"cannot write {v!r} ({type(v).__name__}) to TOML")
+
+
+def dumps_toml(d: Mapping[str, Any]) -> str:
+    """A small TOML writer for spec mappings (tables; entries of ``axes`` tables inline)."""
+    lines: list[str] = []
+
+    def table(prefix: list[str], t: Mapping, inline_children: bool):
+        scalars = [(k, v) for k, v in t.items() if not isinstance(v, Mapping) or inline_children]
+        subs = [(k, v) for k, v in t.items() if isinstance(v, Mapping) and not inline_children]
+        if prefix and (scalars or not subs):
+            if lines:
+                lines.append("")
+            lines.append("[" + ".".join(_toml_key(p) for p in prefix) + "]")
+        for k, v in scalars:
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in subs:
+            table(prefix + [k], v, inline_children=(k == "axes"))
+
+    table([], d, inline_children=False)
+    return "\n".join(lines) + "\n"
+
+
+# ---- grid of cells ------------------------------------------------------------------------
+
+class Grid:
+    """The cells of a set of axes: dimensions (random axes joined into ``sample``), shape,
+    coordinates, and the batched inputs of any subset of (flat, C-order) cells."""
+
+    def __init__(self, spec: SweepSpec, axes: tuple[Axis, ...], over: str | None = None):
+        self.spec, self.axes, self.over = spec, axes, over
+        dims, sizes, self.dim_axes = [], [], []
+        for a in axes:
+            if a.random:
+                if "sample" not in dims:
+                    dims.append("sample")
+                    sizes.append(len(a.values))
+                    self.dim_axes.append([])
+                self.dim_axes[dims.index("sample")].append(a)
+            else:
+                dims.append(a.name)
+                sizes.append(len(a.values))
+                self.dim_axes.append([a])
+        self.dims, self.shape = tuple(dims), tuple(sizes)
+        self.n_cells = int(np.prod(self.shape)) if self.shape else 1
+        names = {a.name for a in axes}
+        push = spec.push
+        if over is None:
+            have = [k for k in ("magnitude", "impulse") if k in names or k in push]
+            if len(have) != 1:
+                raise ConfigError(
+                    "the push size needs exactly one of an 'impulse' or 'magnitude' axis or "
+                    f"push.impulse / push.magnitude, got {have or 'none'}")
+            self.size_key = have[0]
+        else:
+            self.size_key = over
+        phase_axes = names & {"phase", "support", "step"}
+        if "onset" in names:
+            if "phase" in push:
+                raise ConfigError("push.phase conflicts with the 'onset' axis")
+            self.timing = "onset"
+        elif phase_axes:
+            if "onset" in push:
+                raise ConfigError(f"push.onset conflicts with the axes {sorted(phase_axes)}")
+            self.timing = "phase"
+        else:
+            self.timing = "onset" if "onset" in push else "phase"
+
+    # per-dimension index -> values of each axis, for flat cells
+    def _values(self, cells: np.ndarray) -> dict[str, np.ndarray]:
+        idx = np.unravel_index(cells, self.shape) if self.shape else ()
+        out = {}
+        for d, axes in enumerate(self.dim_axes):
+            for a in axes:
+                out[a.name] = a.array[idx[d]]
+        return out
+
+    def _push_value(self, vals, key, default, n):
+        if key in vals:
+            return vals[key]
+        return np.full(n, self.spec.push.get(key, default))
+
+    def inputs(self, cells: np.ndarray, size: np.ndarray | None = None):
+        """Host-side batched inputs for ``cells``: (ControllerParams, Push) with NumPy
+        float64 leaves of shape (len(cells),). ``size``: the impulse/magnitude to use
+        (boundary mode), else from the axes/push table."""
+        cells = np.asarray(cells, dtype=np.int64)
+        n = len(cells)
+        vals = self._values(cells)
+        spec, gait = self.spec, self.spec.gait
+        duration = self._push_value(vals, "duration", 0.1, n).astype(float)
+        if size is None:
+            size = self._push_value(vals, self.size_key, 0.0, n).astype(float)
+        if self.size_key == "impulse":
+            with np.errstate(divide="ignore", invalid="ignore"):
+                magnitude = np.where(size > 0, size / duration, 0.0)
+        else:
+            magnitude = np.asarray(size, float)
+        direction = np.deg2rad(self._push_value(vals, "direction", 0.0, n).astype(float))
+        if self.timing == "onset":
+            onset = self._push_value(vals, "onset", 1.0, n).astype(float)
+        else:
+            phase = self._push_value(vals, "phase", 0.5, n).astype(float)
+            support = self._push_value(vals, "support", "right", n)
+            step = self._push_value(vals, "step", 0, n).astype(np.int64)
+            k = 2 * step + (support == "left").astype(np.int64)
+            onset = (spec.config.standing_time + k * float(gait.step_time)
+                     + phase * float(gait.t_ss))
+        height = self._push_value(vals, "height", 1.0, n).astype(float)
+        push = Push(magnitude=magnitude, direction=direction, onset=onset,
+                    duration=duration, height=height)
+        params = _broadcast_params(spec.params, n)
+        for a in self.axes:
+            if a.kind == "param":
+                params = _set_path(params, a.name.split("."), vals[a.name].astype(float))
+            elif a.kind == "strategy":
+                sets = vals[a.name]
+                table = np.array([STRATEGY_SETS[s] for s in sets], float).reshape(n, 4)
+                strat = dataclasses.replace(
+                    params.strategies, step_position=table[:, 0], step_timing=table[:, 1],
+                    angular_momentum=table[:, 2], fall_detection=table[:, 3])
+                params = dataclasses.replace(params, strategies=strat)
+        return params, push
+
+    def validate(self, block: int = 65536) -> None:
+        """Check every cell's push and parameters (ConfigError naming the field)."""
+        if self.size_key == "impulse":
+            names = {a.name for a in self.axes}
+            dur = (self.spec.push.get("duration", 0.1) if "duration" not in names else
+                   min(next(a for a in self.axes if a.name == "duration").values))
+            if dur <= 0:
+                raise ConfigError("push duration must be > 0 s with an impulse "
+                                  "(magnitude = impulse / duration)")
+        for s in range(0, self.n_cells, block):
+            cells = np.arange(s, min(s + block, self.n_cells))
+            params, push = self.inputs(cells, None if self.over is None else
+                                       np.full(len(cells), self.spec.boundary.high))
+            push.validate()
+            params.validate(self.spec.gait)
+
+    def coords(self) -> dict[str, tuple]:
+        """xarray coordinates: name -> (dims, values, attrs)."""
+        out = {}
+        for d, axes in zip(self.dims, self.dim_axes):
+            for a in axes:
+                attrs = {"units": a.units, "long_name": _PUSH_DOC.get(a.name, a.name)}
+                if a.random:
+                    attrs["sampling"] = "uniform random"
+                out[a.name] = (d, a.array, attrs)
+            if d == "sample":
+                out["sample"] = ("sample", np.arange(self.shape[self.dims.index("sample")]),
+                                 {"long_name": "random sample index"})
+        return out
+
+
+def _broadcast_params(params: ControllerParams, n: int) -> ControllerParams:
+    import jax
+    return jax.tree_util.tree_map(lambda x: np.full(n, float(x)), params)
+
+
+def _set_path(obj, parts, value):
+    if isinstance(obj, tuple):
+        if len(parts) == 0:
+            return tuple(value for _ in obj)
+        i = int(parts[0])
+        return tuple(value if j == i else x for j, x in enumerate(obj))
+    child = getattr(obj, parts[0])
+    if len(parts) == 1 and not isinstance(child, tuple):
+        return dataclasses.replace(obj, **{parts[0]: value})
+    return dataclasses.replace(obj, **{parts[0]: _set_path(child, parts[1:], value)})
+
+
+# ---- the compiled batch -------------------------------------------------------------------
+
+_COMPILED: dict[tuple, Any] = {}
+
+
+def _devices(devices):
+    import jax
+    devs = jax.devices()
+    if devices is None:
+        return devs
+    if isinstance(devices, int):
+        if not 1 <= devices <= len(devs):
+            raise ConfigError(f"--devices {devices}: this machine has {len(devs)} device(s)")
+        return devs[:devices]
+    return list(devices)
+
+
+def effective_chunk(n_cells: int, chunk: int | None, n_dev: int) -> int:
+    """Chunk size: at most ``chunk`` (default 1024) cells, balanced so the chunks needed
+    for ``n_cells`` are equal in size (little padding), rounded up to a multiple of the
+    device count."""
+    from capjax.parallel import round_up
+    chunk = DEFAULT_CHUNK if chunk is None else int(chunk)
+    if chunk < 1:
+        raise ConfigError(f"chunk = {chunk} must be >= 1")
+    n = max(int(n_cells), 1)
+    n_chunks = -(-n // chunk)
+    return round_up(-(-n // n_chunks), n_dev)
+
+
+def _rollouts(params, gait, pushes, config):
+    import jax
+    from capjax.plants.lipm import simulate_batch
+    axes = jax.tree_util.tree_map(lambda _: 0, params)
+    return simulate_batch(params, gait, pushes, config, params_axes=axes)[0]
+
+
+class Runner:
+    """Runs fixed-size sharded chunks of cells through one compiled executable.
+
+    ``compile_time`` (s) is the time spent compiling in this runner (0 on a cache hit).
+    """
+
+    def __init__(self, config, chunk: int, devices=None):
+        import jax
+        from jax.sharding import NamedSharding, PartitionSpec
+
+        from capjax import parallel
+        self.config, self.chunk = config, int(chunk)
+        self.devices = _devices(devices)
+        if self.chunk % len(self.devices):
+            raise ConfigError(f"chunk {chunk} is not a multiple of the device count "
+                              f"{len(self.devices)}")
+        self.mesh = parallel.batch_mesh(self.devices)
+        self._replicated = NamedSharding(self.mesh, PartitionSpec())
+        self.dtype = np.dtype(config.dtype)
+        key = (config, self.chunk, tuple(d.id for d in self.devices))
+        self.compile_time = 0.0
+        if key not in _COMPILED:
+            p0 = _broadcast_params(ControllerParams(), self.chunk)
+            q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0)))
+            args = self._put(p0, GaitParams(), q0)
+            t0 = time.perf_counter()
+            fn = jax.jit(lambda p, g, q: _rollouts(p, g, q, config))
+            _COMPILED[key] = fn.lower(*args).compile()
+            self.compile_time = time.perf_counter() - t0
+        self.compiled = _COMPILED[key]
+
+    def _put(self, params, gait, pushes):
+        import jax
+        from capjax import parallel
+        cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, self.dtype), t)
+        return (parallel.shard_batch(cast(params), self.mesh),
+                jax.device_put(cast(gait), self._replicated),
+                parallel.shard_batch(cast(pushes), self.mesh))
+
+    def dispatch(self, params, gait, pushes):
+        """Start one chunk (inputs of length <= chunk are padded by repeating the last
+        cell); returns a handle for :meth:`fetch`."""
+        import jax
+        n = len(pushes.magnitude)
+        if not 0 < n <= self.chunk:
+            raise ValueError(f"{n} cells do not fit a chunk of {self.chunk}")
+        pad = lambda x: np.concatenate([x, np.repeat(x[-1:], self.chunk - n)])
+        params, pushes = jax.tree_util.tree_map(pad, (params, pushes))
+        return n, self.compiled(*self._put(params, gait, pushes))
+
+    @staticmethod
+    def fetch(handle) -> dict[str, np.ndarray]:
+        """Wait for a dispatched chunk: Record fields as NumPy arrays (padding cut)."""
+        import jax
+        n, rec = handle
+        host = jax.device_get(rec)
+        return {k: np.asarray(getattr(host, k))[:n] for k in RECORD_FIELDS}
+
+
+# ---- sweep execution ----------------------------------------------------------------------
+
+class SweepInterrupted(RuntimeError):
+    """Raised by :func:`run_sweep` when ``max_chunks`` stopped it before the end."""
+
+
+def _atomic_write(path: Path, write: Callable[[Any], None], mode="wb") -> None:
+    """Write to a temp file beside ``path`` and rename it over ``path``: a killed process
+    leaves either the old file or the complete new one (no fsync: process kills, not
+    power loss, are what resume guards against)."""
+    path = Path(path)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    with open(tmp, mode) as f:
+        write(f)
+    os.replace(tmp, path)
+
+
+def _check_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int,
+                   n_cells: int) -> int:
+    """Create or re-open ``out``; returns the chunk size to use (stored one on resume)."""
+    out.mkdir(parents=True, exist_ok=True)
+    spec_path, manifest = out / "spec.toml", out / "sweep.json"
+    if spec_path.exists():
+        try:
+            old = tomllib.loads(spec_path.read_text())
+        except tomllib.TOMLDecodeError as e:
+            raise ConfigError(f"{spec_path}: not valid TOML ({e}); use another --out") from e
+        if _canon(old) != _canon(spec.raw):
+            diff = sorted(k for k in set(old) | set(spec.raw)
+                          if _canon(old.get(k)) != _canon(spec.raw.get(k)))
+            raise ConfigError(
+                f"{out} holds a different sweep (spec.toml differs in {diff}): resume with the "
+                f"same spec, or pass another --out (or delete {out})")
+    if manifest.exists():
+        info = json.loads(manifest.read_text())
+        stored = int(info["chunk"])
+        if info.get("n_cells") != n_cells:
+            raise ConfigError(f"{manifest}: {info.get('n_cells')} cells, the spec has {n_cells}")
+        if chunk is not None and effective_chunk(n_cells, chunk, n_dev) != stored:
+            raise ConfigError(f"{out} was started with chunk size {stored}: resume with "
+                              f"--chunk {stored} (or omit --chunk), or use another --out")
+        if stored % n_dev:
+            raise ConfigError(f"{out} was started with chunk size {stored}, not a multiple of "
+                              f"the {n_dev} devices now in use: pass --devices accordingly")
+        return stored
+    c = effective_chunk(n_cells, chunk, n_dev)
+    _atomic_write(spec_path, lambda f: f.write(spec.to_toml()), "w")
+    _atomic_write(manifest, lambda f: f.write(json.dumps(
+        {"chunk": c, "n_cells": n_cells, "format": 1}, indent=1)), "w")
+    return c
+
+
+def _chunk_path(out: Path, k: int) -> Path:
+    return out / "chunks" / f"chunk_{k:05d}.npz"
+
+
+def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | None = None,
+              devices=None, max_chunks: int | None = None,
+              on_chunk: Callable[[int, np.ndarray], None] | None = None,
+              progress: bool = True):
+    """Run every cell of ``spec``'s axes and return the results as an xarray Dataset.
+
+    Args:
+        spec: the sweep.
+        out: directory for ``spec.toml``, ``sweep.json`` and ``chunks/``; None keeps
+            everything in memory (no resume).
+        chunk: cells per compiled batch (default 1024, rounded up to a multiple of the
+            device count, capped at the cell count). On resume the stored size is used.
+        devices: number of devices or a list (default all).
+        max_chunks: stop after running this many chunks (raises SweepInterrupted).
+        on_chunk: called as ``on_chunk(k, cells)`` after chunk ``k`` is on disk.
+        progress: show a tqdm bar (cells done, cells/s, time left) on stderr.
+
+    The Dataset's attributes hold ``compile_time_s`` and ``run_time_s`` (this call) and
+    ``cells_per_s``; diverged rollouts are kept (``diverged``) and left out of
+    :func:`capjax.results.aggregate`.
+    """
+    from tqdm.auto import tqdm
+
+    from capjax import results
+    if not spec.axes:
+        raise ConfigError(f"spec {spec.name!r} has no [axes]: nothing to sweep")
+    grid = spec.grid()
+    devs = _devices(devices)
+    n = grid.n_cells
+    out = None if out is None else Path(out)
+    if out is not None:
+        chunk = _check_out_dir(out, spec, chunk, len(devs), n)
+        (out / "chunks").mkdir(exist_ok=True)
+        for t in (out / "chunks").glob("*.tmp-*"):
+            t.unlink()
+    else:
+        chunk = effective_chunk(n, chunk, len(devs))
+    n_chunks = -(-n // chunk)
+    store: dict[str, np.ndarray] = {}
+    done = np.zeros(n, bool)
+
+    def put(cells, rec):
+        for k, v in rec.items():
+            if k not in store:
+                store[k] = np.zeros(n, v.dtype)
+            store[k][cells] = v
+        if np.any(done[cells]):
+            raise RuntimeError("a cell was run twice")  # cannot happen: chunks are disjoint
+        done[cells] = True
+
+    todo = []
+    for k in range(n_chunks):
+        p = None if out is None else _chunk_path(out, k)
+        if p is not None and p.exists():
+            with np.load(p) as z:
+                put(z["cells"], {f: z[f] for f in RECORD_FIELDS})
+        else:
+            todo.append(k)
+
+    t0 = time.perf_counter()
+    runner = Runner(spec.config, chunk, devs) if todo else None
+    t_compile = runner.compile_time if runner else 0.0
+    if runner and runner.compile_time and progress:
+        print(f"compiled {chunk}-cell batch in {t_compile:.1f} s", flush=True)
+    t_run0 = time.perf_counter()
+    ran = 0
+    bar = tqdm(total=n, initial=int(done.sum()), unit="cell", desc=spec.name,
+               disable=not progress or not todo, dynamic_ncols=True, smoothing=0.1)
+
+    def finish(k, cells, handle):
+        nonlocal ran
+        rec = Runner.fetch(handle)
+        if out is not None:
+            _atomic_write(_chunk_path(out, k), lambda f: np.savez(f, cells=cells, **rec))
+        put(cells, rec)
+        ran += 1
+        bar.update(len(cells))
+        if on_chunk is not None:
+            on_chunk(k, cells)
+
+    try:
+        pending = None
+        for i, k in enumerate(todo):
+            if max_chunks is not None and i >= max_chunks:
+                break
+            cells = np.arange(k * chunk, min((k + 1) * chunk, n))
+            params, pushes = grid.inputs(cells)
+            handle = runner.dispatch(params, spec.gait, pushes)
+            if pending is not None:
+                finish(*pending)
+            pending = (k, cells, handle)
+        if pending is not None:
+            finish(*pending)
+    finally:
+        bar.close()
+    t_run = time.perf_counter() - t_run0
+    if not done.all():
+        raise SweepInterrupted(f"stopped after {ran} chunk(s): {int(done.sum())}/{n} cells "
+                               f"done; run again with the same spec and out dir to resume")
+    cells_run = ran * chunk if ran else 0
+    timing = dict(compile_time_s=float(t_compile), run_time_s=float(t_run),
+                  cells=int(n), cells_run=int(min(cells_run, n)),
+                  cells_per_s=float(min(cells_run, n) / t_run) if ran and t_run > 0 else float("nan"),
+                  chunk=int(chunk), n_devices=len(devs), wall_time_s=time.perf_counter() - t0)
+    return results.build_dataset(spec, grid, {k: v.reshape(grid.shape) for k, v in store.items()},
+                                 timing, devices=devs)
+
+
+# ---- boundary (bisection) -----------------------------------------------------------------
+
+def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
+                 progress: bool = True, exact_chunk: bool = False):
+    """Largest recoverable push of every cell of ``spec.boundary.axes`` by bisection.
+
+    Every iteration runs all cells at once (the same compiled chunk shape every time):
+    first at ``high`` and at ``low``, then ``n_iter = ceil(log2((high - low)/tol))``
+    halvings of ``[recovered, fell]``. A rollout that diverged counts as not recovered
+    (and is flagged). Assumes the outcome is monotone in the push size.
+
+    Returns a Dataset with ``max_<over>`` (largest size known recoverable; the true
+    boundary lies in ``[max, max + tol)``; ``high`` if even ``high`` was recovered; NaN if
+    ``low`` was not), ``bracket`` (smallest size known to fall), ``recovers_at_high``,
+    ``falls_at_low``, ``diverged``, and the timing attributes. ``exact_chunk``: use
+    ``chunk`` as given (padding) instead of capping it at the cell count, e.g. to reuse
+    the executable a sweep of the same LipmConfig compiled.
+    """
+    from tqdm.auto import tqdm
+
+    from capjax import results
+    b = spec.boundary
+    if b is None:
+        raise ConfigError(f"spec {spec.name!r} has no [boundary] table")
+    grid = spec.boundary_grid()
+    devs = _devices(devices)
+    n = grid.n_cells
+    if exact_chunk and chunk is not None:
+        from capjax.parallel import round_up
+        chunk = round_up(int(chunk), len(devs))
+    else:
+        chunk = effective_chunk(n, chunk, len(devs))
+    t0 = time.perf_counter()
+    runner = Runner(spec.config, chunk, devs)
+    t_compile = runner.compile_time
+    if t_compile and progress:
+        print(f"compiled {chunk}-cell batch in {t_compile:.1f} s", flush=True)
+    t_run0 = time.perf_counter()
+
+    def evaluate(size):
+        ok = np.zeros(n, bool)
+        div = np.zeros(n, bool)
+        handles = []
+        for s in range(0, n, chunk):
+            cells = np.arange(s, min(s + chunk, n))
+            params, pushes = grid.inputs(cells, size[cells])
+            handles.append((cells, runner.dispatch(params, spec.gait, pushes)))
+        for cells, h in handles:
+            rec = Runner.fetch(h)
+            ok[cells] = ~rec["fell"] & ~rec["diverged"]
+            div[cells] = rec["diverged"]
+        return ok, div
+
+    bar = tqdm(total=b.n_iter + 2, unit="iter", desc=f"{spec.name} boundary",
+               disable=not progress, dynamic_ncols=True)
+    try:
+        ok_hi, div = evaluate(np.full(n, b.high))
+        bar.update()
+        ok_lo, d = evaluate(np.full(n, b.low))
+        div |= d
+        bar.update()
+        lo, hi = np.full(n, b.low), np.full(n, b.high)
+        for _ in range(b.n_iter):
+            mid = 0.5 * (lo + hi)
+            ok, d = evaluate(mid)
+            div |= d
+            active = ~ok_hi & ok_lo
+            lo = np.where(active & ok, mid, lo)
+            hi = np.where(active & ~ok, mid, hi)
+            bar.update()
+            bar.set_postfix(bracket=f"{np.max(hi - lo, initial=0.0):.3g} {b.units}")
+    finally:
+        bar.close()
+    t_run = time.perf_counter() - t_run0
+    best = np.where(ok_hi, b.high, np.where(ok_lo, lo, np.nan))
+    bracket = np.where(ok_hi, np.nan, np.where(ok_lo, hi, b.low))
+    evals = (b.n_iter + 2) * n
+    timing = dict(compile_time_s=float(t_compile), run_time_s=float(t_run), cells=int(n),
+                  rollouts=int(evals), cells_per_s=float(evals / t_run) if t_run > 0 else float("nan"),
+                  chunk=int(chunk), n_devices=len(devs), wall_time_s=time.perf_counter() - t0)
+    data = {f"max_{b.over}": best, "bracket": bracket, "recovers_at_high": ok_hi,
+            "falls_at_low": ~ok_lo, "diverged": div}
+    return results.build_boundary_dataset(
+        spec, grid, {k: np.asarray(v).reshape(grid.shape) for k, v in data.items()},
+        timing, devices=devs)
+
+
+def find_boundary(directions: Sequence[float] = tuple(range(-180, 180, 15)),
+                  phases: Sequence[float] = (0.5,), *, tol: float = 0.5, low: float = 0.0,
+                  high: float = 80.0, over: str = "impulse",
+                  supports: Sequence[str] = ("right",), step: int = 0,
+                  strategy_sets: Sequence[str] | None = None, duration: float = 0.1,
+                  height: float = 1.0, params: Mapping | None = None,
+                  gait: Mapping | None = None, simulation: Mapping | None = None,
+                  robot: str = "chidori", chunk: int | None = None, devices=None,
+                  progress: bool = False, exact_chunk: bool = False):
+    """Largest recoverable impulse (N s; or magnitude, N) per direction (deg) x phase
+    (fraction of single support) x support side [x strategy set], to ``tol``.
+
+    ``params``/``gait``/``simulation`` are spec-style override tables (e.g.
+    ``{"stride_limits": {"forward": 0.3}}``). See :func:`run_boundary`.
+    """
+    axes: dict[str, Any] = {"direction": {"values": [float(d) for d in directions]},
+                            "phase": {"values": [float(p) for p in phases]},
+                            "support": {"values": list(supports)}}
+    if strategy_sets is not None:
+        axes["strategy_set"] = {"values": list(strategy_sets)}
+    raw = {"name": "boundary", "robot": robot, "plant": "lipm",
+           "simulation": dict(simulation or {}), "gait": dict(gait or {}),
+           "params": dict(params or {}),
+           "push": {"duration": float(duration), "height": float(height), "step": int(step)},
+           "boundary": {"over": over, "low": float(low), "high": float(high),
+                        "tol": float(tol), "axes": axes}}
+    return run_boundary(load_spec(raw), chunk=chunk, devices=devices, progress=progress,
+                        exact_chunk=exact_chunk)

@@ -1,0 +1,104 @@
+"""The ``capjax`` command: help, a tiny sweep end to end, resume, errors, plot, spec."""
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from capjax import cli, results, sweep
+
+# same LipmConfig and chunk size as tests/test_sweep.py: one compilation per session
+SPEC = """
+name = "tiny"
+robot = "chidori"
+[simulation]
+dt = 0.01
+duration = 3.0
+[push]
+duration = 0.1
+phase = 0.5
+[axes]
+direction = {values = [0.0, 90.0, 180.0, -90.0]}
+impulse = {start = 5.0, stop = 75.0, num = 8}
+support = {values = ["right", "left"]}
+[boundary]
+over = "impulse"
+high = 100.0
+tol = 1.0
+[boundary.axes]
+direction = {values = [0.0, 90.0, 180.0, -90.0]}
+strategy_set = {values = ["zmp", "full"]}
+"""
+RUN = ["--chunk", "32", "--no-progress"]
+
+
+@pytest.fixture
+def spec_file(tmp_path):
+    p = tmp_path / "tiny.toml"
+    p.write_text(SPEC)
+    return p
+
+
+@pytest.mark.parametrize("argv", [[], ["sweep"], ["boundary"], ["plot"], ["spec"], ["bench"]])
+def test_help(argv, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main(argv + ["--help"])
+    assert e.value.code == 0
+    out = capsys.readouterr().out
+    assert "usage: capjax" in out
+    if argv == ["sweep"]:
+        assert "--out" in out and "--chunk" in out and "--devices" in out
+
+
+def test_tiny_sweep_end_to_end(spec_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(spec_file), "--out", str(out), *RUN]) == 0
+    text = capsys.readouterr().out
+    assert "compile" in text and "cells/s" in text and str(out) in text
+    for f in ("results.nc", "boundary.nc", "spec.toml", "region.png", "region.pdf",
+              "heatmap_margin.png", "strategy_map.png", "regimes.png", "fall_detection.png"):
+        assert (out / f).stat().st_size > 0, f
+    assert (out / "region.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    ds = results.load_results(out / "results.nc")
+    assert dict(ds.sizes) == {"direction": 4, "impulse": 8, "support": 2}
+    assert sweep.load_spec(ds.attrs["spec"]) == sweep.load_spec(SPEC)
+    bd = results.load_results(out / "boundary.nc")
+    m = bd["max_impulse"].squeeze(drop=True)
+    # adding strategies never shrinks the recoverable push
+    assert np.all(m.sel(strategy_set="full").values >= m.sel(strategy_set="zmp").values)
+    # plot again from the file
+    figs = tmp_path / "figs"
+    assert cli.main(["plot", str(out / "results.nc"), "--out", str(figs)]) == 0
+    assert (figs / "region.png").exists() and (figs / "heatmap_outcome.pdf").exists()
+
+
+def test_interrupted_cli_sweep_resumes_to_the_same_results(spec_file, tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    args = [str(spec_file), "--no-boundary", "--no-plots", *RUN]
+    assert cli.main(["sweep", *args, "--out", str(a), "--max-chunks", "1"]) == 3
+    assert "resume" in capsys.readouterr().err
+    assert len(list((a / "chunks").glob("chunk_*.npz"))) == 1
+    assert not (a / "results.nc").exists()
+    assert cli.main(["sweep", *args, "--out", str(a)]) == 0
+    assert cli.main(["sweep", *args, "--out", str(b)]) == 0
+    xr.testing.assert_equal(results.load_results(a / "results.nc"),
+                            results.load_results(b / "results.nc"))
+
+
+def test_cli_errors_name_the_problem(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SPEC.replace('robot = "chidori"', 'robot = "asimo"'))
+    assert cli.main(["sweep", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "asimo" in err and "chidori" in err
+    bad.write_text(SPEC.replace("impulse = {start", "impulz = {start"))
+    assert cli.main(["sweep", str(bad)]) == 2
+    assert "impulz" in capsys.readouterr().err
+    assert cli.main(["sweep", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_spec_command_prints_a_loadable_default(capsys):
+    assert cli.main(["spec"]) == 0
+    text = capsys.readouterr().out
+    s = sweep.load_spec(text)
+    assert s == sweep.default_spec()
+    assert s.grid().shape == (24, 16, 2) and s.boundary is not None

@@ -1,0 +1,100 @@
+"""Figures from fabricated results (no rollouts): every plot writes a PNG and a PDF."""
+
+import numpy as np
+import pytest
+
+from capjax import plot, results, sweep
+
+SIM = {"dt": 0.01, "duration": 3.0}
+
+
+def synthetic(axes, boundary=None):
+    """A sweep Dataset with plausible records: strategies engage in order with the
+    impulse, falls above a direction/phase dependent threshold, a few diverged cells."""
+    raw = {"name": "synthetic", "simulation": SIM, "push": {"duration": 0.1}, "axes": axes}
+    spec = sweep.load_spec(raw)
+    grid = spec.grid()
+    _, push = grid.inputs(np.arange(grid.n_cells))
+    imp = (push.magnitude * push.duration).reshape(grid.shape)
+    ang = push.direction.reshape(grid.shape)
+    thr = 40.0 + 25.0 * np.cos(ang) ** 2 + 5.0 * np.sin(push.onset.reshape(grid.shape))
+    fell = imp > thr
+    data = {
+        "fell": fell, "detected": imp > thr - 3.0,
+        "t_fall": np.where(fell, 2.0, np.nan).astype(np.float32),
+        "t_detect": np.where(imp > thr - 3.0, 1.5, np.nan).astype(np.float32),
+        "margin": ((thr - imp) / 200.0).astype(np.float32),
+        "zmp_saturation": np.zeros(grid.shape, np.float32),
+        "step_shift": np.clip((imp - 10.0) / 100.0, 0, 0.25).astype(np.float32),
+        "time_shortened": np.clip((imp - 20.0) / 100.0, 0, 0.7).astype(np.float32),
+        "time_extended": np.zeros(grid.shape, np.float32),
+        "cmp_offset": np.clip((imp - 30.0) / 300.0, 0, 0.05).astype(np.float32),
+        "theta_max": np.zeros(grid.shape, np.float32),
+        "n_steps": np.full(grid.shape, 3, np.int32),
+        "diverged": np.zeros(grid.shape, bool),
+    }
+    data["lead_time"] = np.where(fell, 0.5, np.nan).astype(np.float32)
+    data["diverged"].flat[::97] = True
+    return results.build_dataset(spec, grid, data, {"compile_time_s": 1.0, "run_time_s": 1.0})
+
+
+def synthetic_boundary():
+    raw = {"name": "b", "simulation": SIM,
+           "boundary": {"high": 100.0, "tol": 0.5, "axes": {
+               "direction": {"start": -180.0, "stop": 165.0, "num": 24},
+               "support": {"values": ["right", "left"]},
+               "strategy_set": {"values": ["zmp", "position", "full"]}}}}
+    spec = sweep.load_spec(raw)
+    grid = spec.boundary_grid()
+    d = np.deg2rad(grid.coords()["direction"][1])[:, None, None]
+    k = np.array([1.0, 1.5, 2.5])[None, None, :]
+    best = (20 + 10 * np.cos(d) ** 2) * k * np.ones(grid.shape)
+    data = {"max_impulse": best, "bracket": best + 0.5,
+            "recovers_at_high": np.zeros(grid.shape, bool),
+            "falls_at_low": np.zeros(grid.shape, bool), "diverged": np.zeros(grid.shape, bool)}
+    return results.build_boundary_dataset(spec, grid, data, {"compile_time_s": 0.0,
+                                                             "run_time_s": 1.0})
+
+
+def _check(paths, *names):
+    got = {p.name for p in paths}
+    for n in names:
+        for ext in ("png", "pdf"):
+            assert f"{n}.{ext}" in got, (n, got)
+    for p in paths:
+        assert p.stat().st_size > 1000
+
+
+def test_region_from_boundary_and_from_grid(tmp_path):
+    bd = synthetic_boundary()
+    _check(plot.plot_region(bd, tmp_path / "region"), "region")
+    ds = synthetic({"direction": {"start": -180.0, "stop": 150.0, "num": 12},
+                    "impulse": {"start": 0.0, "stop": 90.0, "num": 10},
+                    "strategy_set": {"values": ["zmp", "full"]}})
+    _check(plot.plot_region(ds, tmp_path / "grid_region"), "grid_region")
+    with pytest.raises(ValueError):
+        plot.plot_region(ds.isel(direction=0, drop=True), tmp_path / "x")
+
+
+def test_all_plots_of_an_impulse_by_phase_sweep(tmp_path):
+    ds = synthetic({"impulse": {"start": 0.0, "stop": 90.0, "num": 31},
+                    "phase": {"start": 0.0, "stop": 1.0, "num": 11},
+                    "support": {"values": ["right", "left"]}})
+    paths = plot.plot_all(ds, tmp_path)
+    _check(paths, "heatmap_margin", "heatmap_outcome", "strategy_map", "regimes",
+           "fall_detection")
+    assert not any(p.name.startswith("region") for p in paths)  # no direction axis
+
+
+def test_one_dimensional_sweep_and_boundary_only(tmp_path):
+    ds = synthetic({"impulse": {"start": 0.0, "stop": 90.0, "num": 46}})
+    paths = plot.plot_all(ds, tmp_path / "a")
+    _check(paths, "regimes", "fall_detection")
+    _check(plot.plot_all(None, tmp_path / "b", boundary=synthetic_boundary()), "region")
+
+
+def test_regime_boundaries_are_runs():
+    x = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    runs = plot.regime_boundaries(x, np.array([0, 0, 1, 1, 4]))
+    assert [r[2] for r in runs] == [0, 1, 4]
+    assert runs[1][0] == pytest.approx(1.5) and runs[2][0] == pytest.approx(3.5)
