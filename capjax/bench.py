@@ -85,6 +85,35 @@ def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None):
     return t_compile, t_run, batch * n_steps / t_run
 
 
+def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None):
+    """Controller + IK + MJX closed loop: (compile s, run s, physics steps/s) for ``batch``
+    pushed rollouts of ``duration`` s, sharded over ``devices``."""
+    import jax
+    from capjax import parallel
+    from capjax.plants import mjx as pm
+    plant = pm.MjxPlant(robot_name)
+    cfg = pm.MjxConfig(duration=duration)
+    params, gait = plant.default_params(), plant.default_gait()
+    pushes = lipm_pushes(batch)
+    pushes = pushes.replace(onset=pushes.onset * 0 + 0.5 * duration)
+    mesh = parallel.batch_mesh(devices)
+    pushes = parallel.shard_batch(pushes, mesh)
+    roll = plant.rollout_fn(cfg)
+    fn = jax.jit(lambda q: jax.vmap(lambda pi: roll(params, gait, pi)[0])(q))
+    t0 = time.perf_counter()
+    compiled = fn.lower(pushes).compile()
+    t_compile = time.perf_counter() - t0
+    jax.block_until_ready(compiled(pushes))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(pushes))
+        times.append(time.perf_counter() - t0)
+    t_run = min(times)
+    n_phys = int(round(duration / plant.timestep))
+    return t_compile, t_run, batch * n_phys / t_run
+
+
 def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None):
     """C MuJoCo bare physics with ``mujoco.rollout`` on ``threads`` threads (default all
     cores): (run s, steps/s)."""
@@ -113,9 +142,9 @@ def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None):
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--plant", choices=["lipm", "mjx-bare", "c-mujoco"], default="lipm",
-                    help="lipm: controller + LIPM plant; mjx-bare: MJX physics alone; "
-                         "c-mujoco: C MuJoCo rollout on every core")
+    ap.add_argument("--plant", choices=["lipm", "mjx", "mjx-bare", "c-mujoco"], default="lipm",
+                    help="lipm: controller + LIPM plant; mjx: controller + IK + MJX closed loop; "
+                         "mjx-bare: MJX physics alone; c-mujoco: C MuJoCo rollout on every core")
     ap.add_argument("--robot", default="chidori", help="robot for the physics benchmarks")
     ap.add_argument("--steps", type=int, default=200, help="physics steps per world (mjx/c)")
     ap.add_argument("--batches", type=int, nargs="+", default=[256, 1024, 4096])
@@ -133,6 +162,7 @@ def run(args) -> None:
     d = devs[0]
     what = {"lipm": f"controller + LIPM plant, dt {args.dt} s, {args.duration} s rollouts",
             "mjx-bare": f"bare MJX {args.robot}, {args.steps} steps",
+            "mjx": f"closed loop (controller + IK + MJX) {args.robot}, {args.duration} s rollouts",
             "c-mujoco": f"C MuJoCo {args.robot}, mujoco.rollout on {os.cpu_count()} threads, "
                         f"{args.steps} steps"}[args.plant]
     print(f"device: {d.platform} {getattr(d, 'device_kind', '')} x{len(devs)}, jax {jax.__version__}, "
@@ -142,6 +172,8 @@ def run(args) -> None:
         b = -(-b // len(devs)) * len(devs)
         if args.plant == "lipm":
             tc, tr, sps = bench_lipm(b, args.duration, args.dt, args.repeats, devs)
+        elif args.plant == "mjx":
+            tc, tr, sps = bench_mjx_closed(args.robot, b, args.duration, args.repeats, devs)
         elif args.plant == "mjx-bare":
             tc, tr, sps = bench_mjx_bare(args.robot, b, args.steps, args.repeats, devs)
         else:

@@ -98,8 +98,9 @@ def estimate(mx, d, consts, layout: ContactLayout, omega_):
     com = d.subtree_com[consts.root_body]
     com_vel = com_velocity(mx, d, consts.root_body)
     cp = com[:2] + com_vel[:2] / omega_
-    sole_pos = d.site_xpos[consts.sole_sites]
-    sole_rot = d.site_xmat[consts.sole_sites]
+    sites = jnp.asarray(consts.sole_sites, jnp.int32)
+    sole_pos = d.site_xpos[sites]
+    sole_rot = d.site_xmat[sites]
     fn = _normal_forces(mx, d)
     pos = d._impl.contact.pos  # noqa: SLF001
     lidx = jnp.asarray(layout.left, jnp.int32)

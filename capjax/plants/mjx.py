@@ -1,0 +1,390 @@
+"""Closed loop of the controller with a full-body robot in MJX (JAX implementation).
+
+Per control tick (``MjxConfig.decimation`` physics steps of the robot's timestep):
+
+1. estimation from the MJX state (COG, capture point, soles, contacts, measured ZMP);
+2. the LIPM-level controller of :mod:`capjax.controller` on the measured state;
+3. references: the COG one control period ahead under the commanded CMP (the LIPM of
+   Eq. 1 started from the measured state, which is how the generated ZMP is realised:
+   stiff position servos track the COG motion whose ground reaction is that ZMP), the
+   swing foot on a re-targeting minimum-jerk path with the Eq. 42 correction, both soles
+   flat, the root upright, and the angular momentum of Eq. 35 (``L_gen + tau dt``);
+4. whole-body Levenberg-Marquardt IK (:mod:`capjax.wholebody.ik`), warm-started from the
+   previous tick, whose joint angles are the position-servo targets;
+5. in fall mode: walking stops and the joints go to the robot's fall posture by a
+   minimum-jerk interpolation over ``fall_motion_time`` (1 s, Sec. IV-A);
+6. the push, as an external force on the torso at ``Push.height``.
+
+A fall (``Record.fell``) is a non-foot geom touching the floor, or the COG below
+``fall_com_ratio`` of its nominal height.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
+from capjax._struct import pytree_dataclass
+from capjax.errors import ConfigError
+from capjax.push import push_force
+from capjax.wholebody import estimation as est_lib, swing as swing_lib
+
+
+@dataclasses.dataclass(frozen=True)
+class MjxConfig:
+    """Static settings of a full-body rollout.
+
+    decimation: physics steps per control tick (control period = decimation x timestep).
+    ik_iterations: LM iterations per control tick. swing_height: m. swing_gain: k of
+    Eq. 42-43 (1/s). am_weight_on / am_weight_off: IK weight of the angular-momentum task
+    when balancing torque is asked for / not; blended in over ``am_blend_in`` s and out
+    over ``am_blend_out`` s with a minimum-jerk profile. fall_motion_time: s.
+    fall_com_ratio: COG height fraction of nominal below which the robot has fallen.
+    com_follow: time constant (s) with which the COG reference is pulled to the measured.
+    zmp_feedback, zmp_filter: the stabiliser below the pattern generator: the COG
+    reference is driven by ``cmp + zmp_feedback * (zmp - zmp_measured)``, the error
+    low-passed with time constant ``zmp_filter`` (s) and bounded by
+    ``zmp_feedback_limit`` (m), so a ZMP that the multibody
+    robot realises off the command (swing-leg inertia, servo lag) is compensated.
+    """
+
+    duration: float = 4.0
+    decimation: int = 1
+    standing_time: float = 1.0
+    ik_iterations: int = 2
+    swing_height: float = 0.05
+    swing_gain: float = 10.0
+    am_weight_on: float = 1e-3
+    am_weight_off: float = 1e-7
+    am_blend_in: float = 1.0
+    am_blend_out: float = 1.5
+    fall_motion_time: float = 1.0
+    fall_com_ratio: float = 0.3
+    com_follow: float = 0.08
+    zmp_feedback: float = 1.0
+    zmp_filter: float = 0.05
+    zmp_feedback_limit: float = 0.03
+    record_trajectory: bool = False
+
+    def __post_init__(self):
+        if self.decimation < 1:
+            raise ConfigError(f"MjxConfig.decimation = {self.decimation} must be >= 1")
+        if not self.duration > 0:
+            raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
+
+
+def controller_params_for(robot, **overrides) -> prm.ControllerParams:
+    """Controller parameters from a robot spec: mass, COG height, sole, theta_lim."""
+    s = robot.sole
+    sole = prm.SoleGeometry(front=float(s.front), rear=float(s.back), inner=float(s.inner),
+                            outer=float(s.outer))
+    # T_min 0.8 s: a full-body swing foot needs time (0.56 s of single support) to reach a
+    # modified landing without making the stance foot slip; the LIPM's feet are instant.
+    base = prm.ControllerParams(mass=float(robot.model_mass), com_height=float(robot.model_com_height),
+                                sole=sole, theta_lim=float(robot.theta_lim), t_min=0.8)
+    return dataclasses.replace(base, **overrides)
+
+
+def gait_params_for(robot, **overrides) -> prm.GaitParams:
+    return dataclasses.replace(prm.GaitParams(foot_width=float(robot.foot_width)), **overrides)
+
+
+@pytree_dataclass
+class MjxRecord:
+    """Per-rollout summary (scalars). The LIPM plant's fields (see
+    :class:`capjax.plants.lipm.Record`) plus: t_touch, the time a non-foot geom first
+    touched the floor (s, NaN if never), detect_to_touch (t_touch - t_detect, s),
+    zmp_error: RMS distance between measured and generated ZMP over single support (m),
+    slip: max horizontal drift of a support sole while it supports (m),
+    forward_distance: final COG x (m), fall_posture_error: max |joint - fall posture| at
+    the end (rad)."""
+
+    fell: jax.Array
+    t_fall: jax.Array
+    detected: jax.Array
+    t_detect: jax.Array
+    lead_time: jax.Array
+    margin: jax.Array
+    zmp_saturation: jax.Array
+    step_shift: jax.Array
+    time_shortened: jax.Array
+    time_extended: jax.Array
+    cmp_offset: jax.Array
+    theta_max: jax.Array
+    n_steps: jax.Array
+    diverged: jax.Array
+    t_touch: jax.Array
+    detect_to_touch: jax.Array
+    zmp_error: jax.Array
+    slip: jax.Array
+    forward_distance: jax.Array
+    fall_posture_error: jax.Array
+
+
+@pytree_dataclass
+class LoopState:
+    """Carry of the closed loop: MJX data, IK posture, swing reference, AM state."""
+
+    d: object
+    q_ik: jax.Array
+    swing: swing_lib.SwingState
+    theta: jax.Array
+    theta_dot: jax.Array
+    am_level: jax.Array
+    l_gen: jax.Array
+    t_fall_mode: jax.Array
+    ctrl_at_fall: jax.Array
+    support_anchor: jax.Array
+    com_ref: jax.Array
+    com_vel_ref: jax.Array
+    zmp_err_f: jax.Array
+    zmp_cmd_prev: jax.Array
+    zmp_err2: jax.Array
+    zmp_n: jax.Array
+
+
+class MjxPlant:
+    """A robot prepared for closed-loop rollouts (host object: model, indices, layout).
+
+    ``rollout_fn(config)`` returns a pure function ``(params, gait, push) -> (MjxRecord,
+    trajectory or None)`` that is jit/vmap-compatible (single robot; vmap outside).
+    """
+
+    def __init__(self, robot_name: str = "chidori", solver=None):
+        import mujoco
+        from mujoco import mjx
+
+        from capjax import robots
+        from capjax.wholebody import ik as ik_lib
+
+        self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
+        r = self.robot
+        self.mx = mjx.put_model(r.mj_model)
+        self.layout = est_lib.contact_layout(r, self.mx)
+        self.est_consts = est_lib.EstimatorConsts.from_robot(r)
+        self.ik_consts = ik_lib.ik_constants(r)
+        m = r.mj_model
+        d = mujoco.MjData(m)
+        d.qpos[:] = r.qpos0
+        d.ctrl[:] = r.ctrl0
+        mujoco.mj_forward(m, d)
+        # One MJX forward pass so the contact slots follow MJX's own (static) layout.
+        self.d0 = jax.jit(mjx.forward)(self.mx, mjx.put_data(m, d))
+        self.qpos0 = np.asarray(r.qpos0)
+        self.ctrl_qadr = np.asarray(r.qpos_adr)[np.argsort(np.asarray(r.actuator_id))]
+        self.ctrl_fall = np.asarray(r.ctrl_fall)
+        self.torso = int(r.body_id[r.torso_body])
+        self.push_site = int(r.site_id[r.push_site])
+        self.timestep = float(m.opt.timestep)
+        self.com0 = float(r.model_com_height)
+        sole_site = [int(r.site_id[s]) for s in r.sole_sites]
+        self.sole0 = np.array([d.site_xpos[s] for s in sole_site])
+        self.com_xy0 = np.array(d.subtree_com[int(r.body_id[r.root_body])][:2])
+
+    def default_params(self, **overrides):
+        return controller_params_for(self.robot, **overrides)
+
+    def default_gait(self, **overrides):
+        return gait_params_for(self.robot, **overrides)
+
+    def rollout_fn(self, config: MjxConfig = MjxConfig()):
+        from mujoco import mjx
+
+        from capjax.wholebody import ik as ik_lib
+
+        mx, layout, ec, ikc = self.mx, self.layout, self.est_consts, self.ik_consts
+        d0, q0 = self.d0, jnp.asarray(self.qpos0)
+        ctrl_qadr = jnp.asarray(self.ctrl_qadr)
+        ctrl_fall = jnp.asarray(self.ctrl_fall)
+        torso, push_site = self.torso, self.push_site
+        dt = self.timestep * config.decimation
+        n_ticks = int(round(config.duration / dt))
+        com0 = self.com0
+        sole0 = jnp.asarray(self.sole0)
+        ident = jnp.eye(3)
+
+        def rollout(params, gait, push):
+            params.validate(gait)
+            push.validate()
+            dtype = d0.qpos.dtype
+            w = lipm.omega(params.com_height)
+            # Controller starts with its feet where the robot's soles are.
+            gs0 = gait_lib.initial_state(gait, config.standing_time, dtype)
+            gs0 = gs0.replace(feet=sole0[:, :2].astype(dtype),
+                              queue=gs0.queue - gs0.feet[1] + sole0[1, :2],
+                              target=sole0[1, :2].astype(dtype))
+            nan = jnp.asarray(jnp.nan, dtype)
+            zero = jnp.zeros((), dtype)
+            rec0 = MjxRecord(
+                fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
+                lead_time=nan, margin=jnp.asarray(ctl.MARGIN_UNSET, dtype), zmp_saturation=zero,
+                step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
+                theta_max=zero, n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False),
+                t_touch=nan, detect_to_touch=nan, zmp_error=zero, slip=zero, forward_distance=zero,
+                fall_posture_error=zero)
+            sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
+                                       correction=jnp.zeros(3))
+            ls0 = LoopState(d=d0, q_ik=q0, swing=sw0, theta=jnp.zeros(2), theta_dot=jnp.zeros(2),
+                            am_level=zero, l_gen=jnp.zeros(3), t_fall_mode=nan,
+                            ctrl_at_fall=d0.ctrl, support_anchor=sole0[:, :2],
+                            com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
+                            zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
+                            zmp_err2=zero, zmp_n=zero)
+
+            def tick(carry, _):
+                ls, gs, rec = carry
+                d = ls.d
+                time = d.time
+                e = est_lib.estimate(mx, d, ec, layout, w)
+                # Feet in contact are where the robot measures them (the swing foot's
+                # landing replaces the plan once it touches down).
+                sup = gs.support
+                feet = gs.feet.at[sup].set(e.sole_pos[sup, :2])
+                feet = jnp.where(gs.landed, e.sole_pos[:, :2], feet)
+                gs = gs.replace(feet=feet)
+                obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=ls.theta,
+                                      theta_dot=ls.theta_dot)
+                gs1, cmd = ctl.controller_step(params, gait, gs, obs, dt)
+                # COG reference: the LIPM (Eq. 1, 20) driven by the commanded CMP, pulled
+                # towards the measured COG with time constant ``com_follow`` so that pushes
+                # and modelling errors reach the pattern while the servos get a smooth path.
+                k = dt / config.com_follow
+                c_r = ls.com_ref + k * (e.com[:2] - ls.com_ref)
+                v_r = ls.com_vel_ref + k * (e.com_vel[:2] - ls.com_vel_ref)
+                # (bounded: touchdown impacts make the measured ZMP jump for a few ticks)
+                err = jnp.clip(ls.zmp_cmd_prev - e.zmp, -config.zmp_feedback_limit, config.zmp_feedback_limit)
+                err_f = ls.zmp_err_f + (dt / config.zmp_filter) * (err - ls.zmp_err_f)
+                err_f = jnp.where(gs.fall_mode, 0.0, err_f)
+                c_xy, v_xy = lipm.propagate_com(c_r, v_r, cmd.cmp + config.zmp_feedback * err_f, dt, w)
+                com_ref = jnp.concatenate([c_xy, jnp.asarray(params.com_height, dtype)[None]])
+                # Swing foot (Sec. III-F): in single support towards the landing target.
+                swing_side = 1 - sup
+                in_ss = (~gs.landed) & (~gs.fall_mode)
+                sw = swing_lib.swing_step(ls.swing, cmd.target, gs.t, cmd.t_land,
+                                          config.swing_height, dt)
+                rel_act = e.sole_pos[swing_side] - e.sole_pos[sup]
+                rel_ref = sw.pos - e.sole_pos[sup]
+                corr = swing_lib.swing_correction(ls.swing.correction, rel_act, rel_ref,
+                                                  config.swing_gain, dt)
+                corr = jnp.where(in_ss, corr, 0.0)
+                sw = sw.replace(correction=corr)
+                # In double support the reference waits on the foot that lifts off next
+                # (the current support foot); in fall mode on the swing foot.
+                rest_side = jnp.where(gs.landed, sup, swing_side)
+                sw_rest = swing_lib.SwingState(pos=e.sole_pos[rest_side].at[2].set(0.0),
+                                               vel=jnp.zeros(3), acc=jnp.zeros(3),
+                                               correction=jnp.zeros(3))
+                sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
+                swing_target = sw.pos - corr
+                sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
+                sole_targets = sole_targets.at[swing_side].set(jnp.where(in_ss, swing_target,
+                                                                         sole_targets[swing_side]))
+                # Angular momentum (Eq. 35) and its IK weight, blended by minimum jerk.
+                tau = momentum.torque_about_com(cmd.dcmp, params.mass)
+                l_ref = ls.l_gen + jnp.concatenate([tau, jnp.zeros(1)]) * dt
+                want = jnp.max(jnp.abs(cmd.dcmp)) > 1e-4
+                rate = jnp.where(want, dt / config.am_blend_in, -dt / config.am_blend_out)
+                level = jnp.clip(ls.am_level + rate, 0.0, 1.0)
+                s = swing_lib.minjerk_blend(level)
+                w_am = config.am_weight_off + (config.am_weight_on - config.am_weight_off) * s
+                targets = ik_lib.IKTargets(sole_pos=sole_targets, sole_rot=jnp.stack([ident, ident]),
+                                           com=com_ref, root_rot=ident, ang_mom=l_ref, dt=dt,
+                                           q_ref=q0)
+                weights = ik_lib.default_weights().replace(ang_mom=w_am)
+                q_new, info = ik_lib.ik_step(mx, ikc, ls.q_ik, targets, weights,
+                                             config.ik_iterations, params.theta_lim)
+                ctrl_walk = q_new[ctrl_qadr]
+                # Fall motion: minimum-jerk to the fall posture over fall_motion_time.
+                entering = gs1.fall_mode & ~gs.fall_mode
+                t_fm = jnp.where(entering, time, ls.t_fall_mode)
+                ctrl_fall_start = jnp.where(entering, d.ctrl, ls.ctrl_at_fall)
+                blend = swing_lib.minjerk_blend((time - t_fm) / config.fall_motion_time)
+                ctrl_f = ctrl_fall_start + (ctrl_fall - ctrl_fall_start) * blend
+                ctrl = jnp.where(gs1.fall_mode, ctrl_f, ctrl_walk)
+                # Push on the torso at the requested height.
+                f_xy = push_force(push, time, dt)
+                f = jnp.concatenate([f_xy, jnp.zeros(1)])
+                p_app = d.site_xpos[push_site].at[2].set(push.height)
+                torque = jnp.cross(p_app - d.xipos[torso], f)
+                xfrc = jnp.zeros_like(d.xfrc_applied).at[torso].set(jnp.concatenate([f, torque]))
+                d = d.replace(ctrl=ctrl.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
+
+                def phys(dd, _):
+                    return mjx.step(mx, dd), None
+
+                d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
+                # Posture model of the momentum limiter, and the generated momentum.
+                th1, thd1 = momentum.integrate_posture(ls.theta, ls.theta_dot, cmd.dcmp, params, dt)
+                l_gen = l_ref * s  # what the IK was asked to make (decays when released)
+                # Records.
+                live = ~(rec.fell | rec.diverged)
+                finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
+                fell_now = live & (e.fall_contact | (e.com[2] < config.fall_com_ratio * com0))
+                diverged_now = live & ~finite
+                detect_now = live & cmd.detected & ~rec.detected
+                # Unlike the LIPM, the physics goes on after a fall (the fall motion and the
+                # landing on the floor are part of the result); only the records stop.
+                keep = finite
+                d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), d1, d)
+                in_ss_meas = (~gs.landed) & (~gs.fall_mode)
+                zerr = jnp.sum((e.zmp - cmd.zmp) ** 2)
+                anchor = jnp.where(gs1.steps != gs.steps, e.sole_pos[:, :2], ls.support_anchor)
+                slip_now = jnp.linalg.norm(e.sole_pos[sup, :2] - ls.support_anchor[sup])
+                slip_now = jnp.where(in_ss_meas & (time > config.standing_time), slip_now, 0.0)
+
+                def upd(old, new):
+                    return jnp.where(live, new, old)
+
+                rec1 = MjxRecord(
+                    fell=rec.fell | fell_now,
+                    t_fall=jnp.where(fell_now, time, rec.t_fall),
+                    detected=rec.detected | detect_now,
+                    t_detect=jnp.where(detect_now, time, rec.t_detect),
+                    lead_time=rec.lead_time,
+                    margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
+                    zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(
+                        rec.zmp_saturation, jnp.where(cmd.in_ds, 0.0, jnp.linalg.norm(cmd.zmp_raw - cmd.zmp)))),
+                    step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, jnp.linalg.norm(cmd.target - cmd.nominal))),
+                    time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
+                    time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
+                    cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
+                    theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(jnp.abs(e.root_tilt)))),
+                    n_steps=gs1.steps,
+                    diverged=rec.diverged | diverged_now,
+                    t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
+                    detect_to_touch=rec.detect_to_touch,
+                    zmp_error=rec.zmp_error,
+                    slip=upd(rec.slip, jnp.maximum(rec.slip, slip_now)),
+                    forward_distance=upd(rec.forward_distance, e.com[0]),
+                    fall_posture_error=jnp.max(jnp.abs(d1.qpos[ctrl_qadr] - ctrl_fall)),
+                )
+                ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, theta=th1, theta_dot=thd1,
+                                am_level=level, l_gen=l_gen, t_fall_mode=t_fm,
+                                ctrl_at_fall=ctrl_fall_start, support_anchor=anchor,
+                                com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
+                                zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
+                                zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0))
+                gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
+                out = None
+                if config.record_trajectory:
+                    out = dict(time=time, com=e.com, com_ref=com_ref, cp=e.cp, zmp=cmd.zmp,
+                               zmp_meas=e.zmp, cmp=cmd.cmp, dcmp=cmd.dcmp, target=cmd.target,
+                               sole_pos=e.sole_pos, sole_force=e.sole_force, support=gs.support,
+                               in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
+                               margin=cmd.margin, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
+                               root_tilt=e.root_tilt, ik_com_err=info.com_err, ik_sole_err=info.sole_pos_err,
+                               t_lift=cmd.t_lift, time_shift=cmd.time_shift)
+                return (ls1, gs_next, rec1), out
+
+            (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks)
+            rec = rec.replace(
+                lead_time=jnp.where(rec.fell & rec.detected, rec.t_fall - rec.t_detect, jnp.nan),
+                detect_to_touch=jnp.where(rec.detected, rec.t_touch - rec.t_detect, jnp.nan),
+                zmp_error=jnp.sqrt(ls.zmp_err2 / jnp.maximum(ls.zmp_n, 1.0)))
+            return rec, traj
+
+        return rollout

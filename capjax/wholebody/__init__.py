@@ -1,0 +1,51 @@
+"""Whole-body kinematics on MJX and Levenberg-Marquardt IK (Sugihara's damping).
+
+``kinematics``: forward kinematics, COM, sole poses, centroidal angular momentum and its
+matrix ``A_G(q)``, ``integrate``/``difference`` on the floating-base configuration space.
+``ik``: :func:`ik_step`, one control tick of LM IK with sole, COM, root-rotation,
+angular-momentum and posture tasks, joint limits and the root tilt limit.
+"""
+
+from capjax.wholebody.ik import (
+    IKConstants,
+    IKInfo,
+    IKTargets,
+    IKWeights,
+    default_weights,
+    ik_constants,
+    ik_step,
+    limit_tilt_quat,
+    limit_tilt_rot,
+    targets_at,
+)
+from capjax.wholebody.kinematics import (
+    centroidal_angular_momentum,
+    centroidal_momentum_matrix,
+    com,
+    difference,
+    forward_kinematics,
+    integrate,
+    root_rotation,
+    site_pose,
+)
+
+__all__ = [
+    "IKConstants",
+    "IKInfo",
+    "IKTargets",
+    "IKWeights",
+    "centroidal_angular_momentum",
+    "centroidal_momentum_matrix",
+    "com",
+    "default_weights",
+    "difference",
+    "forward_kinematics",
+    "ik_constants",
+    "ik_step",
+    "integrate",
+    "limit_tilt_quat",
+    "limit_tilt_rot",
+    "root_rotation",
+    "site_pose",
+    "targets_at",
+]

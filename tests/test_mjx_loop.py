@@ -1,0 +1,87 @@
+"""Full-body closed loop (controller + IK + MJX) on the CHIDORI-like robot, CPU-sized.
+
+One compiled batch of seven 13.6 s rollouts (vmapped over gait and push): walking on the
+spot and forward, and pushes of growing size. Tolerances: support-sole slip < 1 cm, RMS
+error between measured and generated ZMP in single support < 6 cm.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import capjax as cj
+
+pytestmark = pytest.mark.slow
+
+CASES = [  # (step length m, push N, direction deg, onset s)
+    (0.0, 0.0, 0.0, 1.3),      # 0 on the spot
+    (0.2, 0.0, 0.0, 1.3),      # 1 forward 2 m
+    (0.0, 150.0, 0.0, 1.3),    # 2 small forward push: ZMP only
+    (0.0, 150.0, 90.0, 1.3),   # 3 medium push to the left: modified step (fall mode off)
+    (0.0, 110.0, -90.0, 1.3),  # 4 push right during right support (1.0-1.56 s)
+    (0.0, 1000.0, 0.0, 1.3),   # 5 beyond the recoverable range
+    (0.0, 120.0, -90.0, 1.3),  # 6 push right, a little more
+]
+
+
+@pytest.fixture(scope="module")
+def records():
+    with jax.enable_x64(False):
+        from capjax.plants import mjx as pm
+        plant = pm.MjxPlant("chidori")
+        roll = plant.rollout_fn(pm.MjxConfig(duration=13.6))
+        p = plant.default_params()
+        fall_mode = jnp.asarray([0.0 if i == 3 else 1.0 for i in range(len(CASES))], jnp.float32)
+        p = p.replace(strategies=p.strategies.replace(fall_mode=fall_mode))
+        axes = cj.batch_axes(p, "strategies.fall_mode")
+        g = jax.tree_util.tree_map(lambda *x: jnp.asarray(x, jnp.float32),
+                                   *[plant.default_gait(step_length=c[0]) for c in CASES])
+        n = len(CASES)
+        push = cj.Push(magnitude=jnp.asarray([c[1] for c in CASES], jnp.float32),
+                       direction=jnp.deg2rad(jnp.asarray([c[2] for c in CASES], jnp.float32)),
+                       onset=jnp.asarray([c[3] for c in CASES], jnp.float32),
+                       duration=jnp.full(n, 0.1, jnp.float32), height=jnp.ones(n, jnp.float32))
+        rec = jax.jit(jax.vmap(lambda pi, gi, qi: roll(pi, gi, qi)[0], in_axes=(axes, 0, 0)))(p, g, push)
+        out = {k: np.asarray(v) for k, v in vars(rec).items()}
+    for i, c in enumerate(CASES):
+        print(c, {k: round(float(v[i]), 3) for k, v in out.items()})
+    return out
+
+
+@pytest.mark.parametrize("i", [0, 1])
+def test_walks_without_falling(records, i):
+    r = {k: v[i] for k, v in records.items()}
+    assert not r["fell"] and not r["detected"] and not r["diverged"]
+    assert r["n_steps"] >= 10
+    assert r["slip"] < 0.01 and r["zmp_error"] < 0.06
+    assert r["step_shift"] < 1e-3 and r["time_shortened"] < 1e-3
+
+
+def test_walks_forward_two_metres(records):
+    assert records["forward_distance"][1] >= 2.0
+    assert abs(records["forward_distance"][0]) < 0.05  # on the spot stays put
+
+
+def test_small_push_recovered_by_zmp_alone(records):
+    assert not records["fell"][2] and not records["detected"][2]
+    assert records["step_shift"][2] < 1e-3 and records["time_shortened"][2] < 1e-3
+
+
+def test_medium_push_recovered_by_modified_step(records):
+    """15 N s to the left in right support. The detector flags this push (a false positive
+    of the LIPM-based bound on the full body, see the module notes), so the fall mode is
+    off for this case: the controller then recovers it with a modified landing."""
+    assert not records["fell"][3]
+    assert records["step_shift"][3] > 0.01
+
+
+def test_push_right_in_right_support_extends_step_time(records):
+    assert records["time_extended"][4] > 0.01 or records["time_extended"][6] > 0.01
+
+
+def test_large_push_detected_before_touch_and_ends_in_fall_posture(records):
+    r = {k: v[5] for k, v in records.items()}
+    assert r["detected"]
+    assert np.isnan(r["t_touch"]) or r["t_detect"] < r["t_touch"]
+    assert r["fall_posture_error"] < 0.3
