@@ -67,7 +67,7 @@ class MjxConfig:
     com_follow: float = 0.08
     zmp_feedback: float = 1.0
     zmp_filter: float = 0.05
-    zmp_feedback_limit: float = 0.03
+    zmp_feedback_limit: float = 0.08
     record_trajectory: bool = False
 
     def __post_init__(self):

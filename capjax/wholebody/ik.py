@@ -6,24 +6,39 @@ fixed number of LM iterations on the stacked task residual
     e = [ left sole pos (3), left sole rot-log (3), right sole pos (3), right sole rot (3),
           COM (3), root rot-log (3), angular momentum (3), posture (nv) ]
 
-with ``e = target - current`` and, per iteration,
+with ``e = target - current`` (rotation rows ``log(R_target R^T)``, world frame) and, per
+iteration,
 
     W_N = (e^T W_E e + 1e-6) I,   dq = (J^T W_E J + W_N)^-1 J^T W_E e,   q <- q (+) dq,
 
-then clip the named joints to ``robot.jnt_range`` (knee lower limit included) and limit the
-root (pelvis) tilt from upright to ``theta_lim``. The angular-momentum row is
-``L_ref - A_G(q) (q (-) q_tick) / dt``: the centroidal angular momentum that the motion of
-this tick (from the ``q`` passed in, ``q_tick``, over the control period ``dt``) produces,
-against the wanted one. Posture rows pull the joints (not the root, whose rows are zero)
-toward ``q_ref``.
+then the limits: the named joints are kept in ``robot.jnt_range`` (knee lower limit
+included) by one active-set pass (joints the step would push past a limit are set on it
+and frozen, the others re-solve the step; a final clip catches the rest), and the root
+(pelvis) tilt from upright is limited to ``theta_lim`` by rotating the root quaternion
+about a horizontal axis (the root target is tilt-limited the same way first).
+
+Angular momentum. The row is ``L_ref - A_G(q) (q (-) q_tick) / dt`` (N m s): the
+centroidal angular momentum that the motion of this tick (from the ``q`` passed in,
+``q_tick``, over the control period ``dt``) produces, against the wanted one; ``info``
+reports it in N m s. Inside the LM cost the three momentum rows (residual and jacobian)
+are scaled by ``dt / diag(I_G(q))`` (``I_G``: the centroidal composite inertia), turning
+them into radians like the rotation rows, as the authors' lab IK (ik_constraint2's
+AngularMomentumConstraint) does. With that scaling the weights of facts.md mean what they
+say: ``ang_mom = 1e-3`` tracks a requested L to within ~1 % per tick, ``1e-7`` is
+negligible. Unscaled, ``w (A_G/dt)^2`` is ~1e5 w at dt = 2 ms and 1e-7 would still
+dominate the posture rows.
+
+Posture rows pull the joints (not the root, whose rows are zero) toward ``q_ref``.
 
 Jacobians: ``jacobian="analytic"`` (default) builds them from MJX's ``cdof`` (one
-``mjx.kinematics`` + ``mjx.com_pos`` per iteration): sole/COM/root rows are the exact
-geometric jacobians; rotation rows use the angular-velocity jacobian (exact at zero
-rotation error, LM-standard otherwise); the momentum row uses ``A_G(q) / dt``, dropping
-``dA_G/dq`` and the root's right-jacobian (both second order in the tick's motion).
-``jacobian="jacfwd"`` differentiates the whole residual along the nv tangent directions
-(exact, several times slower on CPU).
+``mjx.kinematics`` + ``mjx.com_pos`` per iteration, no differentiation through MJX):
+sole/COM/root rows are the exact geometric jacobians; rotation rows use the
+angular-velocity jacobian (exact at zero rotation error, LM-standard otherwise); the
+momentum rows use ``A_G(q) / dt`` (closed form), dropping ``dA_G/dq`` and the root's
+right-jacobian (both second order in the tick's motion; exact at the tick start).
+``jacobian="jacfwd"`` differentiates the whole residual with ``jax.jacfwd`` along the nv
+tangent directions (exact; on the 2-core CPU, n_iter = 2, float64: ~2-6x slower at
+batch 1 and ~8x at batch 64, with ~3-5x the compile time).
 
 Pure JAX, single robot (``jax.vmap`` outside), jit-able (``n_iter`` and ``jacobian`` are
 static), dtype-agnostic: it computes in the MJX model's dtype.
@@ -118,9 +133,14 @@ class IKWeights:
         sole: (2,) left/right sole weight (position rows in m, rotation rows in rad).
         com: COM weight (rows in m).
         root: root-rotation weight (rad).
-        ang_mom: angular-momentum weight (rows in N m s); facts: ~1e-3 when balancing
+        ang_mom: angular-momentum weight on the rows scaled to rad by
+            ``dt / diag(I_G)`` (see the module docstring); facts: ~1e-3 when balancing
             torque is needed, ~1e-7 otherwise.
-        posture: posture weight on the joint dofs (rad).
+        posture: posture weight on the joint dofs (rad). Per LM iteration the null-space
+            joints move a fraction ``posture / (posture + W_N)`` of the way to ``q_ref``
+            (``W_N >= 1e-6``).
+
+    Each is a float (or a 0-d array; ``sole`` a (2,) array) and may be batched.
     """
 
     sole: jax.Array
@@ -155,7 +175,13 @@ class IKInfo:
 
 def default_weights(ang_mom: float = 1e-7, *, sole: float = 1.0, com: float = 1e-2,
                     root: float = 1e-2, posture: float = 1e-7) -> IKWeights:
-    """Weights that reach sole/COM tasks to sub-mm; ``ang_mom`` 1e-3 when balancing."""
+    """Default weights; pass ``ang_mom=1e-3`` while balancing torque is needed.
+
+    Soles dominate (1) so an unreachable COM never lifts a foot by more than ~1 mm
+    (COM 1e-2); root 1e-2 keeps the pelvis upright unless momentum needs it; posture 1e-7
+    regularises the null space (~10 % of the way back to ``q_ref`` per iteration).
+    With these the COM shift of the tests is reached to ~4e-5 m and the soles to ~2e-7 m.
+    """
     return IKWeights(sole=jnp.full((2,), sole), com=jnp.asarray(com), root=jnp.asarray(root),
                      ang_mom=jnp.asarray(ang_mom), posture=jnp.asarray(posture))
 
