@@ -8,6 +8,21 @@ import time
 import numpy as np
 
 
+def _time_compiled(fn, arg, repeats):
+    """Compile ``fn`` for ``arg``, warm up once, return (compile s, best run s)."""
+    import jax
+    t0 = time.perf_counter()
+    compiled = fn.lower(arg).compile()
+    t_compile = time.perf_counter() - t0
+    jax.block_until_ready(compiled(arg))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(arg))
+        times.append(time.perf_counter() - t0)
+    return t_compile, min(times)
+
+
 def lipm_pushes(n, seed=0):
     import jax.numpy as jnp
     import capjax as cj
@@ -29,16 +44,7 @@ def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None):
     mesh = parallel.batch_mesh(devices)
     pushes = parallel.shard_batch(lipm_pushes(batch), mesh)
     fn = jax.jit(lambda p: cj.simulate_batch(params, gait, p, cfg)[0])
-    t0 = time.perf_counter()
-    compiled = fn.lower(pushes).compile()
-    t_compile = time.perf_counter() - t0
-    jax.block_until_ready(compiled(pushes))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(pushes))
-        times.append(time.perf_counter() - t0)
-    t_run = min(times)
+    t_compile, t_run = _time_compiled(fn, pushes, repeats)
     return t_compile, t_run, batch * cfg.n_steps / t_run
 
 
@@ -72,16 +78,7 @@ def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None):
         return jax.lax.scan(body, dxb, None, length=n_steps)[0]
 
     fn = jax.jit(roll)
-    t0 = time.perf_counter()
-    compiled = fn.lower(batched).compile()
-    t_compile = time.perf_counter() - t0
-    jax.block_until_ready(compiled(batched))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(batched))
-        times.append(time.perf_counter() - t0)
-    t_run = min(times)
+    t_compile, t_run = _time_compiled(fn, batched, repeats)
     return t_compile, t_run, batch * n_steps / t_run
 
 
@@ -100,16 +97,7 @@ def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None):
     pushes = parallel.shard_batch(pushes, mesh)
     roll = plant.rollout_fn(cfg)
     fn = jax.jit(lambda q: jax.vmap(lambda pi: roll(params, gait, pi)[0])(q))
-    t0 = time.perf_counter()
-    compiled = fn.lower(pushes).compile()
-    t_compile = time.perf_counter() - t0
-    jax.block_until_ready(compiled(pushes))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(pushes))
-        times.append(time.perf_counter() - t0)
-    t_run = min(times)
+    t_compile, t_run = _time_compiled(fn, pushes, repeats)
     n_phys = int(round(duration / plant.timestep))
     return t_compile, t_run, batch * n_phys / t_run
 

@@ -105,6 +105,46 @@ class Record:
     diverged: jax.Array
 
 
+def initial_record_fields(dtype):
+    """Field values of an empty :class:`Record` (shared with the full-body plant)."""
+    nan = jnp.asarray(jnp.nan, dtype)
+    zero = jnp.zeros((), dtype)
+    return dict(fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
+                lead_time=nan, margin=jnp.asarray(ctl.MARGIN_UNSET, dtype), zmp_saturation=zero,
+                step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
+                theta_max=zero, n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False))
+
+
+def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_abs, steps):
+    """The per-tick reductions of :class:`Record`'s fields (shared with the full-body plant).
+
+    live: records still update (no fall, no divergence yet). fell_now / diverged_now: the
+    events of this tick. time: s. theta_abs: (2,) |posture| (rad). steps: lift-offs.
+    """
+    detect_now = live & cmd.detected & ~rec.detected
+
+    def upd(old, new):
+        return jnp.where(live, new, old)
+
+    sat = jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp))
+    return dict(
+        fell=rec.fell | fell_now,
+        t_fall=jnp.where(fell_now, time, rec.t_fall),
+        detected=rec.detected | detect_now,
+        t_detect=jnp.where(detect_now, time, rec.t_detect),
+        lead_time=rec.lead_time,
+        margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
+        zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(rec.zmp_saturation, sat)),
+        step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, _norm(cmd.target - cmd.nominal))),
+        time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
+        time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
+        cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
+        theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(theta_abs))),
+        n_steps=steps,
+        diverged=rec.diverged | diverged_now,
+    )
+
+
 def _norm(v):
     # sqrt with a safe gradient at 0
     s = jnp.sum(v * v, axis=-1)
@@ -148,14 +188,7 @@ def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
     w = lipm.omega(params.com_height)
     g0 = gait_lib.initial_state(gait, config.standing_time, dtype)
     p0 = initial_plant_state(gait, config)
-    nan = jnp.asarray(jnp.nan, dtype)
-    r0 = Record(
-        fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
-        lead_time=nan, margin=jnp.asarray(ctl.MARGIN_UNSET, dtype),
-        zmp_saturation=jnp.zeros((), dtype), step_shift=jnp.zeros((), dtype),
-        time_shortened=jnp.zeros((), dtype), time_extended=jnp.zeros((), dtype),
-        cmp_offset=jnp.zeros((), dtype), theta_max=jnp.zeros((), dtype),
-        n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False))
+    r0 = Record(**initial_record_fields(dtype))
 
     def tick(carry, _):
         ps, gs, rec = carry
@@ -172,31 +205,13 @@ def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
         finite = jnp.all(jnp.isfinite(com1)) & jnp.all(jnp.isfinite(vel1)) & jnp.all(jnp.isfinite(th1))
         fell_now = live & (_dist_to_contact(cmd.cp, gs, params.sole) > config.fall_distance)
         diverged_now = live & ~finite
-        detect_now = live & cmd.detected & ~rec.detected
         t_now = ps.time
         keep = live & finite & ~fell_now
         ps_next = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), ps1, ps)
         gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
-
-        def upd(old, new):
-            return jnp.where(live, new, old)
-
-        rec1 = Record(
-            fell=rec.fell | fell_now,
-            t_fall=jnp.where(fell_now, t_now, rec.t_fall),
-            detected=rec.detected | detect_now,
-            t_detect=jnp.where(detect_now, t_now, rec.t_detect),
-            lead_time=rec.lead_time,
-            margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
-            zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(rec.zmp_saturation, jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp)))),
-            step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, _norm(cmd.target - cmd.nominal))),
-            time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
-            time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
-            cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
-            theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(jnp.abs(ps.theta)))),
-            n_steps=gs_next.steps,
-            diverged=rec.diverged | diverged_now,
-        )
+        rec1 = Record(**update_record_fields(
+            rec, cmd, live=live, fell_now=fell_now, diverged_now=diverged_now, time=t_now,
+            theta_abs=jnp.abs(ps.theta), steps=gs_next.steps))
         out = None
         if config.record_trajectory:
             out = dict(time=t_now, com=ps.com, com_vel=ps.com_vel, cp=cmd.cp, zmp=cmd.zmp,

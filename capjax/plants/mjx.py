@@ -30,6 +30,7 @@ import numpy as np
 from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
+from capjax.plants.lipm import initial_record_fields, update_record_fields
 from capjax.push import push_force
 from capjax.wholebody import estimation as est_lib, swing as swing_lib
 
@@ -219,13 +220,9 @@ class MjxPlant:
                               target=sole0[1, :2].astype(dtype))
             nan = jnp.asarray(jnp.nan, dtype)
             zero = jnp.zeros((), dtype)
-            rec0 = MjxRecord(
-                fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
-                lead_time=nan, margin=jnp.asarray(ctl.MARGIN_UNSET, dtype), zmp_saturation=zero,
-                step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
-                theta_max=zero, n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False),
-                t_touch=nan, detect_to_touch=nan, zmp_error=zero, slip=zero, forward_distance=zero,
-                fall_posture_error=zero)
+            rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
+                             zmp_error=zero, slip=zero, forward_distance=zero,
+                             fall_posture_error=zero)
             sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
                                        correction=jnp.zeros(3))
             ls0 = LoopState(d=d0, q_ik=q0, swing=sw0, theta=jnp.zeros(2), theta_dot=jnp.zeros(2),
@@ -325,7 +322,6 @@ class MjxPlant:
                 finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
                 fell_now = live & (e.fall_contact | (e.com[2] < config.fall_com_ratio * com0))
                 diverged_now = live & ~finite
-                detect_now = live & cmd.detected & ~rec.detected
                 # Unlike the LIPM, the physics goes on after a fall (the fall motion and the
                 # landing on the floor are part of the result); only the records stop.
                 keep = finite
@@ -340,21 +336,9 @@ class MjxPlant:
                     return jnp.where(live, new, old)
 
                 rec1 = MjxRecord(
-                    fell=rec.fell | fell_now,
-                    t_fall=jnp.where(fell_now, time, rec.t_fall),
-                    detected=rec.detected | detect_now,
-                    t_detect=jnp.where(detect_now, time, rec.t_detect),
-                    lead_time=rec.lead_time,
-                    margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
-                    zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(
-                        rec.zmp_saturation, jnp.where(cmd.in_ds, 0.0, jnp.linalg.norm(cmd.zmp_raw - cmd.zmp)))),
-                    step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, jnp.linalg.norm(cmd.target - cmd.nominal))),
-                    time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
-                    time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
-                    cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
-                    theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(jnp.abs(e.root_tilt)))),
-                    n_steps=gs1.steps,
-                    diverged=rec.diverged | diverged_now,
+                    **update_record_fields(rec, cmd, live=live, fell_now=fell_now,
+                                           diverged_now=diverged_now, time=time,
+                                           theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps),
                     t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
                     detect_to_touch=rec.detect_to_touch,
                     zmp_error=rec.zmp_error,
