@@ -3,10 +3,12 @@
 Examples::
 
     capjax sweep                                   # the default study -> results/default
+    capjax sweep --plant lipm                      # the LIPM default -> results/default_lipm
     capjax sweep studies/forward_impulse.toml --out results/forward_impulse
     capjax boundary studies/ablation.toml --tol 0.25
     capjax plot results/default/results.nc --out figs
     capjax spec > my_study.toml                    # the default spec, to edit
+    capjax spec --plant lipm > my_lipm_study.toml
     capjax bench --batches 1024 4096
 """
 
@@ -22,13 +24,32 @@ chunks/ (finished chunks; an interrupted sweep resumes from them when run again 
 same spec and --out), results.nc (xarray/netCDF: one dimension per axis), boundary.nc
 (bisected largest recoverable push, if the spec has [boundary]) and the figures
 (region, heatmap_margin, heatmap_outcome, strategy_map, regimes, fall_detection; PNG+PDF).
-Spec format: see studies/README.md or `capjax spec`."""
+Spec format: see studies/README.md or `capjax spec`.
+
+Default studies (no SPEC): `capjax sweep` runs the full-body default (plant "mjx":
+CHIDORI's MJCF model in MJX, 2 ms physics step, walking on the spot; 16 push directions x
+16 impulses (0-30 N s) of 0.1 s pushes at mid right single support, 4 s rollouts;
+region.png from the grid) -> results/default, in about 2 minutes on a 2-core CPU, half of
+it building and compiling. `capjax sweep --plant lipm` runs the LIPM default (24
+directions x 16 impulses x 2 support sides plus the bisected boundary of 3 strategy sets)
+-> results/default_lipm, in about 15 s. `capjax spec [--plant P]` prints them. Of the
+robots, only "chidori" is tuned for the full-body loop ("jaxon" falls within about 5 s
+even unpushed)."""
+
+PLANTS = ("mjx", "lipm")
+
+
+def _add_plant_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--plant", choices=PLANTS, default=None,
+                   help="without SPEC: which embedded default study (mjx: full body, the "
+                        "default; lipm: reduced-order LIPM); with SPEC: run SPEC on this "
+                        "plant instead of its own")
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--chunk", type=int, default=None, metavar="N",
-                   help="cells per compiled batch (default 1024, rounded up to a multiple "
-                        "of the device count; on resume the stored size)")
+                   help="cells per compiled batch (default 1024 LIPM, 32 MJX; rounded up "
+                        "to a multiple of the device count; on resume the stored size)")
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="shard each batch over the first N devices (default: all; on a CPU "
                         "one host device per core)")
@@ -39,7 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     from capjax import bench
     ap = argparse.ArgumentParser(
         prog="capjax", description="Capturability-based biped push recovery (Kojio et al., "
-        "IROS 2019) in JAX: batched push-recovery sweeps on the LIPM plant.",
+        "IROS 2019) in JAX: batched push-recovery sweeps on the full-body MJX or the "
+        "LIPM plant.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
@@ -50,11 +72,14 @@ def build_parser() -> argparse.ArgumentParser:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", nargs="?", default=None, metavar="SPEC",
                    help="spec file (.toml, .yaml); default: the embedded default study "
-                        "(24 directions x 16 impulses x 2 support sides + boundary of 3 "
-                        "strategy sets)")
+                        "(full body on chidori: 16 directions x 16 impulses; with --plant "
+                        "lipm the LIPM study: 24 directions x 16 impulses x 2 support sides "
+                        "+ boundary of 3 strategy sets)")
+    _add_plant_option(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default: results/<spec name>, i.e. "
-                        "results/default for the default study)")
+                        "results/default for the default study, results/default_lipm for "
+                        "the LIPM one)")
     _add_run_options(p)
     p.add_argument("--max-chunks", type=int, default=None, metavar="N",
                    help="stop after N chunks (exit status 3; run again to resume)")
@@ -66,7 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "recoverable push impulse (or magnitude) for every cell of SPEC's "
                        "[boundary.axes]; writes boundary.nc and region.png/pdf.")
     p.add_argument("spec", nargs="?", default=None, metavar="SPEC",
-                   help="spec file with a [boundary] table (default: the default study)")
+                   help="spec file with a [boundary] table (default: the LIPM default "
+                        "study)")
+    _add_plant_option(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output directory (default: results/<spec name>)")
     p.add_argument("--tol", type=float, default=None,
@@ -89,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Print the embedded default spec as TOML, or load SPEC "
                        "(checking it) and print it normalised.")
     p.add_argument("spec", nargs="?", default=None, metavar="SPEC")
+    p.add_argument("--plant", choices=PLANTS, default=None,
+                   help="print the embedded default study of this plant (default: mjx)")
 
     p = sub.add_parser("bench", help="closed-loop steps per second on this device",
                        description="Closed-loop controller steps per second of batched "
@@ -97,9 +126,20 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _load(spec_arg):
+def _load(spec_arg, plant=None, default_plant=None):
     from capjax import sweep
-    return sweep.default_spec() if spec_arg is None else sweep.load_spec(spec_arg)
+    if spec_arg is None:
+        return sweep.default_spec(plant or default_plant)
+    spec = sweep.load_spec(spec_arg)
+    if plant is not None and plant != spec.plant:
+        spec = sweep.load_spec({**spec.raw, "plant": plant})
+    return spec
+
+
+def _plant_note(spec) -> None:
+    if spec.plant == "mjx" and spec.robot != "chidori":
+        print(f"note: the full-body loop is tuned for 'chidori' only; {spec.robot!r} is not "
+              f"yet (it may fall even unpushed)", flush=True)
 
 
 def _out_dir(args, spec) -> Path:
@@ -121,14 +161,37 @@ def _timing_line(what, ds) -> str:
     a = ds.attrs
     rate = a.get("cells_per_s", float("nan"))
     unit = "rollouts/s" if "rollouts" in a else "cells/s"
-    return (f"{what}: compile {a['compile_time_s']:.2f} s, run {a['run_time_s']:.2f} s "
-            f"({rate:,.0f} {unit}) on {a['device']}")
+    setup = a.get("setup_time_s", 0.0)
+    setup = f"plant setup {setup:.2f} s, " if setup else ""
+    fmt = ",.0f" if rate >= 100 else ".3g"
+    return (f"{what}: {setup}compile {a['compile_time_s']:.2f} s, run {a['run_time_s']:.2f} s "
+            f"({rate:{fmt}} {unit}) on {a['device']}")
+
+
+def _region_line(ds) -> str | None:
+    """'largest recoverable impulse (N s) by direction: 0: 20, 45: 17.5, ...' if the
+    region is one curve over direction."""
+    from capjax import plot
+    try:
+        da = plot.region_data(ds)
+    except (ValueError, KeyError):
+        return None
+    da = da.squeeze(drop=True)
+    if da.dims != ("direction",):
+        return None
+    da = da.sortby("direction")
+    vals = ", ".join(f"{d:g}: {v:.3g}" for d, v in zip(da["direction"].values, da.values))
+    return (f"largest recoverable {da.name.removeprefix('max_')} "
+            f"({da.attrs.get('units', '')}) by direction (deg): {vals}")
 
 
 def _shared_chunk(args, spec):
     """Chunk size of the sweep: ``--chunk``, or, when the boundary's batch is smaller than
-    the sweep's but not tiny, the boundary's, so both share one compilation."""
-    if args.chunk is not None or spec.boundary is None or args.no_boundary:
+    the sweep's but not tiny, the boundary's, so both share one compilation (LIPM; an MJX
+    batch smaller than 32 runs fewer rollouts per second, so there the bisection reuses
+    the sweep's executable instead, see :func:`_reuse_sweep_chunk`)."""
+    if args.chunk is not None or spec.boundary is None or args.no_boundary \
+            or spec.plant == "mjx":
         return args.chunk
     if (Path(_out_dir(args, spec)) / "sweep.json").exists():
         return None  # resume: the stored size
@@ -136,13 +199,14 @@ def _shared_chunk(args, spec):
 
     from capjax import sweep
     ndev = args.devices or len(jax.devices())
-    c_sweep = sweep.effective_chunk(spec.grid().n_cells, None, ndev)
-    c_bound = sweep.effective_chunk(spec.boundary_grid().n_cells, None, ndev)
+    c_sweep = sweep.effective_chunk(spec.grid().n_cells, None, ndev, spec.plant)
+    c_bound = sweep.effective_chunk(spec.boundary_grid().n_cells, None, ndev, spec.plant)
     return c_bound if 128 <= c_bound < c_sweep else None
 
 
-#: A compilation costs about as much as this many rollouts (LIPM, CPU; a few seconds).
-COMPILE_COST_ROLLOUTS = 15000
+#: A compilation costs about as much as this many rollouts (CPU): LIPM a few seconds,
+#: MJX about a minute (~4 s-rollouts at ~10 rollout-seconds/s on 2 cores).
+COMPILE_COST_ROLLOUTS = {"lipm": 15000, "mjx": 150}
 
 
 def _reuse_sweep_chunk(args, spec, sweep_chunk: int) -> bool:
@@ -155,24 +219,29 @@ def _reuse_sweep_chunk(args, spec, sweep_chunk: int) -> bool:
     ndev = args.devices or len(jax.devices())
     n = spec.boundary_grid().n_cells
     iters = spec.boundary.n_iter + 2
-    own = sweep.effective_chunk(n, args.chunk, ndev)
-    cost_own = iters * -(-n // own) * own + COMPILE_COST_ROLLOUTS
+    own = sweep.effective_chunk(n, args.chunk, ndev, spec.plant)
+    cost_own = iters * -(-n // own) * own + COMPILE_COST_ROLLOUTS[spec.plant]
     cost_reuse = iters * -(-n // sweep_chunk) * sweep_chunk
     return cost_reuse <= cost_own
 
 
 def cmd_sweep(args) -> int:
+    import time
+
     from capjax import plot, results, sweep
-    spec = _load(args.spec)
+    t0 = time.perf_counter()
+    spec = _load(args.spec, args.plant)
     out = _out_dir(args, spec)
     progress = not args.no_progress
     ds = bd = None
     written = []
+    _plant_note(spec)
     if spec.axes:
         n = spec.grid().n_cells
-        print(f"sweep {spec.name!r}: {n} cells ({' x '.join(map(str, spec.grid().shape))} "
-              f"over {', '.join(spec.grid().dims)}), {spec.config.duration:g} s rollouts at "
-              f"dt {spec.config.dt:g} s -> {out}", flush=True)
+        print(f"sweep {spec.name!r} ({spec.plant} plant, {spec.robot}): {n} cells "
+              f"({' x '.join(map(str, spec.grid().shape))} over {', '.join(spec.grid().dims)}"
+              f"), {spec.config.duration:g} s rollouts at dt {spec.config.dt:g} s -> {out}",
+              flush=True)
         ds = sweep.run_sweep(spec, out, chunk=_shared_chunk(args, spec),
                              devices=args.devices, max_chunks=args.max_chunks,
                              progress=progress)
@@ -202,13 +271,19 @@ def cmd_sweep(args) -> int:
             print(_timing_line("boundary", bd), flush=True)
     if not args.no_plots:
         written += plot.plot_all(ds, out, boundary=bd)
+    src = bd if bd is not None else ds
+    line = _region_line(src) if src is not None else None
+    if line:
+        print(line)
     _report(out, written)
+    print(f"total {time.perf_counter() - t0:.1f} s")
     return 0
 
 
 def cmd_boundary(args) -> int:
     from capjax import plot, results, sweep
-    spec = _load(args.spec)
+    spec = _load(args.spec, args.plant, default_plant="lipm")
+    _plant_note(spec)
     if spec.boundary is None:
         from capjax.errors import ConfigError
         raise ConfigError(f"spec {spec.name!r} has no [boundary] table")
@@ -249,9 +324,9 @@ def cmd_plot(args) -> int:
 def cmd_spec(args) -> int:
     from capjax import sweep
     if args.spec is None:
-        sys.stdout.write(sweep.default_spec_text())
+        sys.stdout.write(sweep.default_spec_text(args.plant))
     else:
-        sys.stdout.write(sweep.load_spec(args.spec).to_toml())
+        sys.stdout.write(_load(args.spec, args.plant).to_toml())
     return 0
 
 

@@ -131,9 +131,56 @@ def region_data(ds: xr.Dataset) -> xr.DataArray:
     return results.boundary_from_grid(ds)
 
 
+def _context(ds: xr.Dataset) -> str:
+    """E.g. 'chidori, full body (MJX), 0.1 s pushes at phase 0.5 of right support' from a
+    Dataset's attributes (the parts it can tell; '' if none)."""
+    import tomllib
+    plant = {"mjx": "full body (MJX)", "lipm": "LIPM"}.get(ds.attrs.get("plant", ""), "")
+    parts = [ds.attrs.get("robot", ""), plant]
+    try:
+        push = tomllib.loads(ds.attrs.get("spec", "")).get("push", {})
+    except (tomllib.TOMLDecodeError, TypeError):
+        push = {}
+    dims = set(ds.dims)
+    if "duration" in push and "duration" not in dims:
+        when = ""
+        if "onset" in push and "onset" not in dims:
+            when = f" at {push['onset']:g} s"
+        elif not dims & {"phase", "onset", "support", "step"}:
+            sup = push.get("support", "right")
+            k = int(push.get("step", 0))
+            nth = "" if k == 0 else f" #{k + 1}"
+            when = f" at phase {push.get('phase', 0.5):g} of {sup} support{nth}"
+        parts.append(f"{push['duration']:g} s pushes{when}")
+    return ", ".join(x for x in parts if x)
+
+
+def _rlabel_angle(th, radii, ticks) -> float:
+    """Direction (deg) of the radius labels: midway between two neighbouring directions
+    of the data (off the spokes of grid cells), where the curves pass furthest from every
+    label (``ticks``: the label radii), so the labels sit on neither."""
+    if len(th) < 2 or not radii:
+        return -22.5
+    t = np.mod(np.asarray(th), 2 * np.pi)
+    o = np.argsort(t)
+    t = t[o]
+    cands = 0.5 * (t + np.append(t[1:], t[0] + 2 * np.pi))
+    tt = np.concatenate([t - 2 * np.pi, t, t + 2 * np.pi])
+    at = np.stack([np.interp(cands, tt, np.tile(np.asarray(r)[o], 3)) for r in radii])
+    ticks = np.asarray([x for x in ticks if x > 0], float)
+    if ticks.size == 0:
+        return float(np.rad2deg(cands[0]))
+    gap = np.min(np.abs(at[:, :, None] - ticks[None, None, :]), axis=(0, 2))
+    best = np.flatnonzero(gap >= gap.max() - 1e-9)
+    return float(np.rad2deg(cands[best[np.argmin(at.max(0)[best])]]))
+
+
 def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS):
-    """Polar push-recovery region (largest recoverable impulse vs direction)."""
+    """Polar push-recovery region (largest recoverable impulse vs direction). From a grid
+    with direction and push size only, the cells are drawn too (recovered / fell), so
+    recovered pushes above the first fall (a non-monotone outcome) show."""
     da = region_data(ds)
+    from_grid = ds.attrs.get("kind") != "boundary"
     if "direction" not in da.dims:
         raise ValueError("a region plot needs a 'direction' dimension")
     facet = _facet_dim(da, ("direction",))
@@ -153,18 +200,41 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
         else np.arange(10))
     rmax = float(np.nanmax(da.values)) if np.isfinite(da.values).any() else 1.0
     units = da.attrs.get("units", "N s")
+    size = results.size_dim(ds) if from_grid else None
+    cells = size is not None and facet is None and curve is None and not note and \
+        set(ds["fell"].dims) == {"direction", size}
+    if cells:
+        rmax = max(rmax, float(np.max(ds[size].values)))
     handles = []
+    radii = []
     for ax, fv in zip(axs[0], facets):
         sub = da if facet is None else da.sel({facet: fv})
+        if cells:
+            g = ds.transpose("direction", size)
+            tt, rr = np.meshgrid(np.deg2rad(g["direction"].values), g[size].values,
+                                 indexing="ij")
+            fell = g["fell"].values.astype(bool)
+            bad = g["diverged"].values.astype(bool)
+            for m, kw in ((~fell & ~bad, dict(marker="o", s=9, color="#2ca02c", alpha=0.55,
+                                             lw=0, label="recovered (grid cell)")),
+                          (fell & ~bad, dict(marker="x", s=12, color="#d62728", alpha=0.55,
+                                            lw=0.9, label="fell (grid cell)")),
+                          (bad, dict(marker="s", s=9, color=DIVERGED_COLOR,
+                                     label="diverged (excluded)"))):
+                if m.any():
+                    handles.append(ax.scatter(tt[m], rr[m], zorder=1, **kw))
         for ci, cv in enumerate(curves):
             line = sub if curve is None else sub.sel({curve: cv})
             r = np.nan_to_num(line.values[order], nan=0.0)
             t = th
             if closed:
                 t, r = np.append(t, t[0] + 2 * np.pi), np.append(r, r[0])
+            radii.append(np.nan_to_num(line.values[order], nan=0.0))
             h, = ax.plot(t, r, ls=("-", "--", "-.", ":")[ci % 4], marker="osd^v"[ci % 5],
-                         ms=3, lw=1.8, color=colors[ci],
-                         label="max recoverable" if cv is None else _fmt(curve, cv))
+                         ms=3, lw=1.8, color=colors[ci], zorder=2.2,
+                         label=("largest recoverable" + (" (below the first fall)" if cells
+                                                          else "")) if cv is None
+                         else _fmt(curve, cv))
             if ax is axs[0][0]:
                 handles.append(h)
         ax.set_theta_zero_location("N")
@@ -172,15 +242,19 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
         ax.set_rlim(0, rmax * 1.08)
         ax.set_thetagrids(range(0, 360, 45), ["forward", "45°", "left", "135°", "back",
                                               "-135°", "right", "-45°"])
-        ax.set_rlabel_position(-22.5)
+        ax.set_rlabel_position(_rlabel_angle(th, radii, ax.get_yticks()) if cells else -22.5)
+
         ax.tick_params(axis="y", labelsize=8)
         ax.set_title(_fmt(facet, fv) if facet else "", pad=14)
         ax.grid(alpha=0.5)
     sup = title or f"Largest recoverable push {da.name.removeprefix('max_')} ({units})"
-    if note:
-        sup += f"\n{note}"
+    ctx = _context(ds)
+    src = "" if title else ("by bisection" if not from_grid else "from the grid")
+    extra = ", ".join(x for x in (ctx, src, note) if x)
+    if extra:
+        sup += f"\n{extra}"
     fig.suptitle(sup, y=1.0)
-    if curve is not None:
+    if curve is not None or cells:
         fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 3),
                    bbox_to_anchor=(0.5, -0.06), frameon=False)
     fig.tight_layout()
@@ -250,9 +324,16 @@ def plot_heatmaps(ds: xr.Dataset, out_dir, formats=FORMATS) -> list[Path]:
     def margin(d):
         return (d["margin"] * 100.0).where(~d["diverged"].astype(bool))
 
+    # One colour scale for all panels, set by the rollouts that did not fall (a fall can
+    # drive the margin to metres below zero, which would wash out the recoverable region;
+    # those cells saturate).
+    m_all = margin(ds).values
+    m_ok = margin(ds).where(~ds["fell"].astype(bool)).values
+    src = m_ok if np.isfinite(m_ok).sum() >= 3 else m_all
+    lim = np.nanpercentile(np.abs(src), 95) if np.isfinite(src).any() else 1.0
+    lim = max(float(lim), 1e-3)
+
     def draw_margin(ax, xe, ye, z):
-        lim = np.nanpercentile(np.abs(z), 95) if np.isfinite(z).any() else 1.0
-        lim = max(float(lim), 1e-3)
         return ax.pcolormesh(xe, ye, z, cmap="RdBu", vmin=-lim, vmax=lim, shading="flat")
 
     def cbar_margin(fig, axs, m):

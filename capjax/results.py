@@ -2,7 +2,9 @@
 
 A sweep Dataset has one dimension per sweep axis (random axes share ``sample``), the axis
 values as coordinates (with ``units``), one data variable per :class:`capjax.Record` field
-and the resolved push inputs (``push_magnitude`` N, ``push_impulse`` N s, ``push_onset`` s).
+(full-body sweeps also the :class:`capjax.plants.mjx.MjxRecord` fields t_touch,
+detect_to_touch, zmp_error, slip, forward_distance, fall_posture_error) and the resolved
+push inputs (``push_magnitude`` N, ``push_impulse`` N s, ``push_onset`` s).
 Attributes: the spec (TOML text), package versions, git revision, device, seed, compile
 and run time (s). NaN means "did not happen" (``t_fall``, ``t_detect``, ``lead_time``).
 
@@ -23,12 +25,12 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from capjax.sweep import PUSH_AXES, RECORD_FIELDS
+from capjax.sweep import PUSH_AXES, RECORD_FIELDS, record_fields
 
 __all__ = [
     "OUTCOMES", "STRATEGY_CATEGORIES", "aggregate", "boundary_from_grid", "build_dataset",
     "build_boundary_dataset", "load_results", "outcome", "provenance", "save_results",
-    "strategy_used",
+    "strategy_used", "unpushed_baseline",
 ]
 
 #: Codes of :func:`strategy_used` (-1: diverged).
@@ -85,7 +87,8 @@ def provenance(spec, timing: Mapping, devices=None) -> dict:
         "robot": spec.robot,
         "plant": spec.plant,
         "seed": int(spec.seed),
-        "dt_s": float(spec.config.dt),
+        "dt_s": float(spec.config.dt),  # control tick
+        **({"physics_dt_s": float(spec.config.timestep)} if spec.plant == "mjx" else {}),
         "duration_s": float(spec.config.duration),
         "standing_time_s": float(spec.config.standing_time),
         "step_time_s": float(spec.gait.step_time),
@@ -124,7 +127,9 @@ def build_dataset(spec, grid, data: Mapping[str, np.ndarray], timing: Mapping,
     """The Dataset of a sweep: ``data`` maps Record fields to arrays of ``grid.shape``."""
     dims = grid.dims
     vars_ = {}
-    for k, (units, doc) in RECORD_FIELDS.items():
+    for k, (units, doc) in record_fields(spec.plant).items():
+        if k not in data and k not in RECORD_FIELDS:
+            continue
         v = np.asarray(data[k])
         vars_[k] = xr.Variable(dims, v, {"units": units, "long_name": doc} if units else
                                {"long_name": doc})
@@ -288,11 +293,25 @@ def boundary_from_grid(ds: xr.Dataset, over: str | None = None) -> xr.DataArray:
     return da
 
 
+def unpushed_baseline(ds: xr.Dataset, name: str) -> float:
+    """Largest ``name`` among the unpushed cells (push size 0) of a sweep, 0 if it has
+    none. The full-body loop moves the CMP by a few cm even when nobody pushes (the
+    measured capture point is not the LIPM's); a strategy counts as engaged beyond that."""
+    size = size_dim(ds)
+    if size is None or name not in ds or not np.any(ds[size].values == 0):
+        return 0.0
+    v = ds[name].sel({size: 0.0}).where(~ds["diverged"].sel({size: 0.0}).astype(bool))
+    m = float(v.max(skipna=True)) if np.isfinite(v.values).any() else 0.0
+    return max(m, 0.0)
+
+
 def _engaged(ds, dt, shift_tol, cmp_tol):
     dt = float(ds.attrs.get("dt_s", 0.005)) if dt is None else dt
-    pos = ds["step_shift"] > shift_tol
-    tim = (ds["time_shortened"] > dt) | (ds["time_extended"] > dt)
-    am = ds["cmp_offset"] > cmp_tol
+    base = lambda k: unpushed_baseline(ds, k)
+    pos = ds["step_shift"] > shift_tol + base("step_shift")
+    tim = ((ds["time_shortened"] > dt + base("time_shortened"))
+           | (ds["time_extended"] > dt + base("time_extended")))
+    am = ds["cmp_offset"] > cmp_tol + base("cmp_offset")
     return pos, tim, am
 
 
@@ -301,7 +320,9 @@ def strategy_used(ds: xr.Dataset, dt: float | None = None, shift_tol: float = 1e
     """Highest strategy each rollout needed, coded as :data:`STRATEGY_CATEGORIES`:
     0 ZMP only, 1 step position (step_shift > ``shift_tol`` = 1 mm), 2 step timing (a
     step time changed by more than one tick ``dt``, s; default the sweep's dt), 3 angular
-    momentum (cmp_offset > ``cmp_tol`` = 1 mm), 4 fall detected; -1 diverged."""
+    momentum (cmp_offset > ``cmp_tol`` = 1 mm), 4 fall detected; -1 diverged. Where the
+    sweep has unpushed cells (size 0), each threshold is taken above their largest value
+    (:func:`unpushed_baseline`; 0 for the LIPM, a few cm of CMP offset on the full body)."""
     pos, tim, am = _engaged(ds, dt, shift_tol, cmp_tol)
     cat = xr.zeros_like(ds["margin"], dtype=np.int8)
     cat = xr.where(pos, 1, cat)

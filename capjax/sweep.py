@@ -3,11 +3,11 @@
 A sweep is described by a :class:`SweepSpec` (TOML or YAML; see ``studies/README.md``)::
 
     name = "forward"
-    robot = "chidori"          # a label for the LIPM plant (any of robots.available_robots())
-    plant = "lipm"
+    robot = "chidori"          # any of robots.available_robots()
+    plant = "lipm"             # or "mjx" (full body; see below)
     seed = 0                   # for random axes
 
-    [simulation]               # capjax.LipmConfig fields (s)
+    [simulation]               # capjax.LipmConfig fields (s); MjxConfig fields for "mjx"
     dt = 0.005
     duration = 5.0
 
@@ -55,12 +55,24 @@ Parameter axes: any float leaf of :class:`capjax.ControllerParams` by dotted pat
 ``"am_inertia"`` (both entries) or ``"am_inertia.0"``). ``strategy_set`` takes values
 among :data:`STRATEGY_SETS` (cumulative ablation: zmp < position < timing < momentum < full).
 
+Plants: ``"lipm"`` (default) runs :func:`capjax.simulate_batch`; ``robot`` is only a label
+there (the parameters are :class:`ControllerParams`' defaults). ``"mjx"`` runs the
+full-body closed loop of :mod:`capjax.plants.mjx` on ``robot``'s MJCF model: the
+parameters and gait start from the robot's (``MjxPlant.default_params/default_gait``: its
+mass, COG height, sole, posture limit, ``t_min = 0.8`` s, foot width) with the spec's
+``[params]``/``[gait]`` on top; ``[simulation]`` takes ``duration``, ``standing_time`` and
+the other :class:`capjax.plants.mjx.MjxConfig` fields; ``dt``, if given, must equal the
+robot's physics step (2 ms); it always runs in float32. Only "chidori" is tuned for the
+full-body loop so far ("jaxon" falls within about 5 s even unpushed).
+
 Execution (:func:`run_sweep`): the grid is flattened to cells and cut into fixed-size
 chunks (a multiple of the device count), every chunk runs the same jitted, sharded batch
 (all ControllerParams leaves are batched, so one compilation serves every sweep with the
-same :class:`capjax.LipmConfig` and chunk size), and each finished chunk is written at
-once to ``<out>/chunks/chunk_NNNNN.npz`` (atomic rename). Running again with the same out
-dir and spec resumes where it stopped. Host I/O stays outside jitted code.
+same :class:`capjax.LipmConfig`, or robot and MjxConfig, and chunk size), and each
+finished chunk is written at once to ``<out>/chunks/chunk_NNNNN.npz`` (atomic rename).
+Running again with the same out dir and spec resumes where it stopped. Host I/O stays
+outside jitted code. An MJX compilation costs about a minute on a 2-core CPU, so keep one
+chunk size per study (the CLI runs the bisection on the sweep's executable).
 """
 
 from __future__ import annotations
@@ -82,9 +94,10 @@ from capjax.errors import ConfigError
 from capjax.params import ControllerParams, GaitParams, Push, Strategies
 
 __all__ = [
-    "Axis", "BoundarySpec", "Grid", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS",
-    "SweepSpec", "SweepInterrupted", "default_spec", "find_boundary", "load_spec",
-    "param_paths", "run_boundary", "run_sweep", "strategies_for",
+    "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
+    "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec", "SweepInterrupted",
+    "default_spec", "find_boundary", "load_spec", "param_paths", "record_fields",
+    "run_boundary", "run_sweep", "strategies_for",
 ]
 
 # ---- vocabulary ---------------------------------------------------------------------------
@@ -136,6 +149,32 @@ RECORD_FIELDS: dict[str, tuple[str, str]] = {
     "diverged": ("", "non-finite state: rollout invalid, excluded from aggregates"),
 }
 
+#: Extra record fields of the full-body plant (``plant = "mjx"``): (units, description).
+MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
+    "t_touch": ("s", "first time a non-foot geom touched the floor (NaN: never)"),
+    "detect_to_touch": ("s", "t_touch - t_detect (NaN unless both happened)"),
+    "zmp_error": ("m", "RMS distance of the measured from the generated ZMP in single support"),
+    "slip": ("m", "largest horizontal drift of a support sole while it supports"),
+    "forward_distance": ("m", "final COG x"),
+    "fall_posture_error": ("rad", "largest |joint - fall posture| at the end"),
+}
+_MJX_DOCS = {
+    "fell": "fall (a non-foot geom touched the floor, or the COG sank below fall_com_ratio "
+            "of its nominal height)",
+    "theta_max": "largest measured root tilt",
+}
+
+
+def record_fields(plant: str = "lipm") -> dict[str, tuple[str, str]]:
+    """Record fields of a plant's rollouts: name -> (units, description)."""
+    out = dict(RECORD_FIELDS)
+    if plant == "mjx":
+        for k, doc in _MJX_DOCS.items():
+            out[k] = (out[k][0], doc)
+        out.update(MJX_RECORD_FIELDS)
+    return out
+
+
 _PARAM_UNITS = {
     "mass": "kg", "com_height": "m", "t_min": "s", "t_mgn": "s", "t_max": "s",
     "theta_lim": "rad", "am_inertia": "kg m^2", "cmp_limit": "m", "am_return": "rad/s",
@@ -147,7 +186,12 @@ _TOP_KEYS = ("name", "description", "robot", "plant", "seed", "simulation", "gai
 _SIM_KEYS = ("dt", "duration", "standing_time", "fall_distance", "dtype")
 _GAIT_KEYS = tuple(f.name for f in dataclasses.fields(GaitParams))
 _PLANTS = ("lipm", "mjx")
-DEFAULT_CHUNK = 1024
+#: Embedded default studies per plant (``capjax sweep [--plant P]`` with no SPEC).
+DEFAULT_SPECS = {"mjx": "data/default.toml", "lipm": "data/default_lipm.toml"}
+#: Cells per compiled batch when none is given, per plant (MJX rollouts are ~10^3 times
+#: dearer than LIPM ones; 32 full-body rollouts keep both CPU cores busy).
+DEFAULT_CHUNKS = {"lipm": 1024, "mjx": 32}
+DEFAULT_CHUNK = DEFAULT_CHUNKS["lipm"]
 
 
 def _fmt_allowed(names) -> str:
@@ -514,27 +558,28 @@ def _build_spec(raw: dict) -> SweepSpec:
         raise ConfigError(f"unknown robot {robot!r}: available robots are "
                           f"{_fmt_allowed(robots) or '(none)'}")
     plant = raw.get("plant", "lipm")
-    if plant == "mjx":
-        raise ConfigError("plant 'mjx': the MJX full-body plant is not available in this "
-                          "version of capjax; allowed plants: 'lipm'")
     if plant not in _PLANTS:
-        raise ConfigError(f"unknown plant {plant!r}: allowed plants are 'lipm' ('mjx' is "
-                          f"planned)")
+        raise ConfigError(f"unknown plant {plant!r}: allowed plants are 'lipm' (reduced-"
+                          f"order LIPM) and 'mjx' (full-body MJX)")
     seed = _num("seed", raw.get("seed", 0), integer=True)
     name = str(raw.get("name", "sweep"))
 
-    sim = dict(_check_keys("simulation", raw.get("simulation"), _SIM_KEYS))
-    for k in ("dt", "duration", "standing_time", "fall_distance"):
-        if k in sim:
-            sim[k] = _num(f"simulation.{k}", sim[k])
-            if not sim[k] > 0:
-                raise ConfigError(f"simulation.{k} = {sim[k]:g} s must be > 0"
-                                  + (" (negative duration)" if k == "duration" else ""))
-    config = LipmConfig(**sim)
+    if plant == "mjx":
+        config, base_params, base_gait = _mjx_setup(robot, raw.get("simulation"))
+    else:
+        sim = dict(_check_keys("simulation", raw.get("simulation"), _SIM_KEYS))
+        for k in ("dt", "duration", "standing_time", "fall_distance"):
+            if k in sim:
+                sim[k] = _num(f"simulation.{k}", sim[k])
+                if not sim[k] > 0:
+                    raise ConfigError(f"simulation.{k} = {sim[k]:g} s must be > 0"
+                                      + (" (negative duration)" if k == "duration" else ""))
+        config = LipmConfig(**sim)
+        base_params, base_gait = ControllerParams(), GaitParams()
 
-    gait = _override(GaitParams(), _check_keys("gait", raw.get("gait"), _GAIT_KEYS), "gait")
+    gait = _override(base_gait, _check_keys("gait", raw.get("gait"), _GAIT_KEYS), "gait")
     gait.validate()
-    params = _override(ControllerParams(), raw.get("params") or {}, "params")
+    params = _override(base_params, raw.get("params") or {}, "params")
     params.validate(gait)
     push = _parse_push(raw.get("push") or {})
 
@@ -573,13 +618,113 @@ def _build_spec(raw: dict) -> SweepSpec:
     return spec
 
 
-def default_spec() -> SweepSpec:
-    """The embedded default study (``capjax/data/default.toml``)."""
-    return load_spec(default_spec_text())
+def default_spec(plant: str | None = None) -> SweepSpec:
+    """The embedded default study: ``capjax/data/default.toml`` (full body, MJX, chidori)
+    or, with ``plant = "lipm"``, ``capjax/data/default_lipm.toml``."""
+    return load_spec(default_spec_text(plant))
 
 
-def default_spec_text() -> str:
-    return resources.files("capjax").joinpath("data/default.toml").read_text()
+def default_spec_text(plant: str | None = None) -> str:
+    plant = plant or "mjx"
+    if plant not in DEFAULT_SPECS:
+        raise ConfigError(f"unknown plant {plant!r}: allowed plants are "
+                          f"{_fmt_allowed(DEFAULT_SPECS)}")
+    return resources.files("capjax").joinpath(DEFAULT_SPECS[plant]).read_text()
+
+
+# ---- the full-body plant ------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class MjxSweepConfig:
+    """Static settings of full-body sweep rollouts (hashable: the compile cache key).
+
+    robot: robot name. mjx: the :class:`capjax.plants.mjx.MjxConfig`. timestep: the
+    robot's physics step (s). ``dt`` is the control period (timestep x decimation), the
+    tick of the records; rollouts run in float32.
+    """
+
+    robot: str
+    mjx: Any
+    timestep: float
+
+    @property
+    def dt(self) -> float:
+        return self.timestep * self.mjx.decimation
+
+    @property
+    def duration(self) -> float:
+        return float(self.mjx.duration)
+
+    @property
+    def standing_time(self) -> float:
+        return float(self.mjx.standing_time)
+
+    @property
+    def dtype(self) -> str:
+        return "float32"
+
+
+_ROBOTS: dict[str, Any] = {}
+_MJX_PLANTS: dict[str, Any] = {}
+
+
+def _robot_model(name: str):
+    if name not in _ROBOTS:
+        from capjax.robots import load_robot
+        _ROBOTS[name] = load_robot(name)
+    return _ROBOTS[name]
+
+
+def mjx_plant(name: str):
+    """The (cached) :class:`capjax.plants.mjx.MjxPlant` of robot ``name`` (float32)."""
+    if name not in _MJX_PLANTS:
+        import contextlib
+        import io
+        import sys
+
+        import jax
+
+        from capjax.plants.mjx import MjxPlant
+        if "mujoco.mjx" not in sys.modules:
+            # (its optional Warp backend prints "Failed to import warp" when absent)
+            with contextlib.redirect_stdout(io.StringIO()):
+                import mujoco.mjx  # noqa: F401
+        with jax.enable_x64(False):
+            _MJX_PLANTS[name] = MjxPlant(name)
+    return _MJX_PLANTS[name]
+
+
+def _mjx_setup(robot: str, table):
+    """MjxSweepConfig, base ControllerParams and GaitParams of a full-body spec."""
+    from capjax.plants.mjx import MjxConfig, controller_params_for, gait_params_for
+    cfg_fields = {f.name: f for f in dataclasses.fields(MjxConfig)
+                  if f.name != "record_trajectory"}
+    allowed = ("dt", "dtype", "fall_distance") + tuple(cfg_fields)
+    sim = dict(_check_keys("simulation", table, allowed))
+    r = _robot_model(robot)
+    ts = float(r.mj_model.opt.timestep)
+    if "fall_distance" in sim:
+        raise ConfigError("simulation.fall_distance is a setting of plant 'lipm': with plant "
+                          "'mjx' a fall is a non-foot geom touching the floor or the COG "
+                          "below simulation.fall_com_ratio (default 0.3) of its height")
+    if sim.pop("dtype", "float32") != "float32":
+        raise ConfigError("simulation.dtype: plant 'mjx' runs in float32 only; drop the key")
+    if "dt" in sim:
+        dt = _num("simulation.dt", sim.pop("dt"))
+        if not math.isclose(dt, ts, rel_tol=1e-9, abs_tol=1e-12):
+            raise ConfigError(
+                f"simulation.dt = {dt:g} s: plant 'mjx' steps at the robot's physics timestep "
+                f"({robot!r}: {ts:g} s); drop dt or set dt = {ts:g} (the control period is "
+                f"dt x simulation.decimation)")
+    kw = {}
+    for k, v in sim.items():
+        integer = cfg_fields[k].type in ("int", int)
+        kw[k] = _num(f"simulation.{k}", v, integer=integer)
+        if k in ("duration", "standing_time") and not kw[k] > 0:
+            raise ConfigError(f"simulation.{k} = {kw[k]:g} s must be > 0"
+                              + (" (negative duration)" if k == "duration" else ""))
+    config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts)
+    return config, controller_params_for(r), gait_params_for(r)
 
 
 # ---- TOML output --------------------------------------------------------------------------
@@ -795,12 +940,12 @@ def _devices(devices):
     return list(devices)
 
 
-def effective_chunk(n_cells: int, chunk: int | None, n_dev: int) -> int:
-    """Chunk size: at most ``chunk`` (default 1024) cells, balanced so the chunks needed
-    for ``n_cells`` are equal in size (little padding), rounded up to a multiple of the
-    device count."""
+def effective_chunk(n_cells: int, chunk: int | None, n_dev: int, plant: str = "lipm") -> int:
+    """Chunk size: at most ``chunk`` (default :data:`DEFAULT_CHUNKS` of ``plant``: 1024
+    LIPM, 32 MJX) cells, balanced so the chunks needed for ``n_cells`` are equal in size
+    (little padding), rounded up to a multiple of the device count."""
     from capjax.parallel import round_up
-    chunk = DEFAULT_CHUNK if chunk is None else int(chunk)
+    chunk = DEFAULT_CHUNKS[plant] if chunk is None else int(chunk)
     if chunk < 1:
         raise ConfigError(f"chunk = {chunk} must be >= 1")
     n = max(int(n_cells), 1)
@@ -815,10 +960,39 @@ def _rollouts(params, gait, pushes, config):
     return simulate_batch(params, gait, pushes, config, params_axes=axes)[0]
 
 
+def _batch_fn(config):
+    """The batched rollout ``(params, gait, pushes) -> Record`` of a plant config (every
+    params leaf and every push leaf batched, the gait shared)."""
+    import jax
+    if not isinstance(config, MjxSweepConfig):
+        return lambda p, g, q: _rollouts(p, g, q, config)
+    roll = mjx_plant(config.robot).rollout_fn(config.mjx)
+
+    def fn(p, g, q):
+        axes = jax.tree_util.tree_map(lambda _: 0, p)
+        return jax.vmap(lambda a, b: roll(a, g, b)[0], in_axes=(axes, 0))(p, q)
+
+    return fn
+
+
+def _precision(config):
+    """MJX rollouts run with x64 off (a float64 session would make them float64)."""
+    import contextlib
+
+    import jax
+    return jax.enable_x64(False) if isinstance(config, MjxSweepConfig) else contextlib.nullcontext()
+
+
+def plant_of(config) -> str:
+    return "mjx" if isinstance(config, MjxSweepConfig) else "lipm"
+
+
 class Runner:
     """Runs fixed-size sharded chunks of cells through one compiled executable.
 
-    ``compile_time`` (s) is the time spent compiling in this runner (0 on a cache hit).
+    ``compile_time`` (s) is the time spent compiling in this runner (0 on a cache hit);
+    ``setup_time`` (s) the time spent building the plant (MJX: loading the robot model and
+    its first forward pass; 0 for the LIPM or when cached).
     """
 
     def __init__(self, config, chunk: int, devices=None):
@@ -827,6 +1001,8 @@ class Runner:
 
         from capjax import parallel
         self.config, self.chunk = config, int(chunk)
+        self.plant = plant_of(config)
+        self.fields = tuple(record_fields(self.plant))
         self.devices = _devices(devices)
         if self.chunk % len(self.devices):
             raise ConfigError(f"chunk {chunk} is not a multiple of the device count "
@@ -835,15 +1011,19 @@ class Runner:
         self._replicated = NamedSharding(self.mesh, PartitionSpec())
         self.dtype = np.dtype(config.dtype)
         key = (config, self.chunk, tuple(d.id for d in self.devices))
-        self.compile_time = 0.0
+        self.compile_time = self.setup_time = 0.0
         if key not in _COMPILED:
-            p0 = _broadcast_params(ControllerParams(), self.chunk)
-            q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0)))
-            args = self._put(p0, GaitParams(), q0)
-            t0 = time.perf_counter()
-            fn = jax.jit(lambda p, g, q: _rollouts(p, g, q, config))
-            _COMPILED[key] = fn.lower(*args).compile()
-            self.compile_time = time.perf_counter() - t0
+            with _precision(config):
+                t0 = time.perf_counter()
+                fn = jax.jit(_batch_fn(config))
+                if self.plant == "mjx":
+                    self.setup_time = time.perf_counter() - t0
+                p0 = _broadcast_params(ControllerParams(), self.chunk)
+                q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0)))
+                args = self._put(p0, GaitParams(), q0)
+                t0 = time.perf_counter()
+                _COMPILED[key] = fn.lower(*args).compile()
+                self.compile_time = time.perf_counter() - t0
         self.compiled = _COMPILED[key]
 
     def _put(self, params, gait, pushes):
@@ -863,15 +1043,17 @@ class Runner:
             raise ValueError(f"{n} cells do not fit a chunk of {self.chunk}")
         pad = lambda x: np.concatenate([x, np.repeat(x[-1:], self.chunk - n)])
         params, pushes = jax.tree_util.tree_map(pad, (params, pushes))
-        return n, self.compiled(*self._put(params, gait, pushes))
+        with _precision(self.config):
+            return n, self.compiled(*self._put(params, gait, pushes))
 
-    @staticmethod
-    def fetch(handle) -> dict[str, np.ndarray]:
-        """Wait for a dispatched chunk: Record fields as NumPy arrays (padding cut)."""
+    def fetch(self, handle) -> dict[str, np.ndarray]:
+        """Wait for a dispatched chunk: record fields of the plant (:func:`record_fields`)
+        as NumPy arrays (padding cut)."""
         import jax
         n, rec = handle
-        host = jax.device_get(rec)
-        return {k: np.asarray(getattr(host, k))[:n] for k in RECORD_FIELDS}
+        with _precision(self.config):
+            host = jax.device_get(rec)
+        return {k: np.asarray(getattr(host, k))[:n] for k in self.fields}
 
 
 # ---- sweep execution ----------------------------------------------------------------------
@@ -912,18 +1094,25 @@ def _check_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int,
         stored = int(info["chunk"])
         if info.get("n_cells") != n_cells:
             raise ConfigError(f"{manifest}: {info.get('n_cells')} cells, the spec has {n_cells}")
-        if chunk is not None and effective_chunk(n_cells, chunk, n_dev) != stored:
+        if chunk is not None and effective_chunk(n_cells, chunk, n_dev, spec.plant) != stored:
             raise ConfigError(f"{out} was started with chunk size {stored}: resume with "
                               f"--chunk {stored} (or omit --chunk), or use another --out")
         if stored % n_dev:
             raise ConfigError(f"{out} was started with chunk size {stored}, not a multiple of "
                               f"the {n_dev} devices now in use: pass --devices accordingly")
         return stored
-    c = effective_chunk(n_cells, chunk, n_dev)
+    c = effective_chunk(n_cells, chunk, n_dev, spec.plant)
     _atomic_write(spec_path, lambda f: f.write(spec.to_toml()), "w")
     _atomic_write(manifest, lambda f: f.write(json.dumps(
         {"chunk": c, "n_cells": n_cells, "format": 1}, indent=1)), "w")
     return c
+
+
+def _report_compile(runner: "Runner", spec: SweepSpec) -> None:
+    if runner.setup_time:
+        print(f"built the {spec.robot} MJX plant in {runner.setup_time:.1f} s", flush=True)
+    if runner.compile_time:
+        print(f"compiled {runner.chunk}-cell batch in {runner.compile_time:.1f} s", flush=True)
 
 
 def _chunk_path(out: Path, k: int) -> Path:
@@ -940,15 +1129,16 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         spec: the sweep.
         out: directory for ``spec.toml``, ``sweep.json`` and ``chunks/``; None keeps
             everything in memory (no resume).
-        chunk: cells per compiled batch (default 1024, rounded up to a multiple of the
-            device count, capped at the cell count). On resume the stored size is used.
+        chunk: cells per compiled batch (default 1024 for the LIPM, 32 for MJX, rounded
+            up to a multiple of the device count, capped at the cell count). On resume the
+            stored size is used.
         devices: number of devices or a list (default all).
         max_chunks: stop after running this many chunks (raises SweepInterrupted).
         on_chunk: called as ``on_chunk(k, cells)`` after chunk ``k`` is on disk.
         progress: show a tqdm bar (cells done, cells/s, time left) on stderr.
 
-    The Dataset's attributes hold ``compile_time_s`` and ``run_time_s`` (this call) and
-    ``cells_per_s``; diverged rollouts are kept (``diverged``) and left out of
+    The Dataset's attributes hold ``setup_time_s`` (building the MJX plant),
+    ``compile_time_s`` and ``run_time_s`` (this call) and ``cells_per_s``; diverged rollouts are kept (``diverged``) and left out of
     :func:`capjax.results.aggregate`.
     """
     from tqdm.auto import tqdm
@@ -959,6 +1149,7 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     grid = spec.grid()
     devs = _devices(devices)
     n = grid.n_cells
+    fields = tuple(record_fields(spec.plant))
     out = None if out is None else Path(out)
     if out is not None:
         chunk = _check_out_dir(out, spec, chunk, len(devs), n)
@@ -966,7 +1157,7 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         for t in (out / "chunks").glob("*.tmp-*"):
             t.unlink()
     else:
-        chunk = effective_chunk(n, chunk, len(devs))
+        chunk = effective_chunk(n, chunk, len(devs), spec.plant)
     n_chunks = -(-n // chunk)
     store: dict[str, np.ndarray] = {}
     done = np.zeros(n, bool)
@@ -985,15 +1176,16 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         p = None if out is None else _chunk_path(out, k)
         if p is not None and p.exists():
             with np.load(p) as z:
-                put(z["cells"], {f: z[f] for f in RECORD_FIELDS})
+                put(z["cells"], {f: z[f] for f in fields})
         else:
             todo.append(k)
 
     t0 = time.perf_counter()
     runner = Runner(spec.config, chunk, devs) if todo else None
     t_compile = runner.compile_time if runner else 0.0
-    if runner and runner.compile_time and progress:
-        print(f"compiled {chunk}-cell batch in {t_compile:.1f} s", flush=True)
+    t_setup = runner.setup_time if runner else 0.0
+    if runner and progress:
+        _report_compile(runner, spec)
     t_run0 = time.perf_counter()
     ran = 0
     bar = tqdm(total=n, initial=int(done.sum()), unit="cell", desc=spec.name,
@@ -1001,7 +1193,7 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
 
     def finish(k, cells, handle):
         nonlocal ran
-        rec = Runner.fetch(handle)
+        rec = runner.fetch(handle)
         if out is not None:
             _atomic_write(_chunk_path(out, k), lambda f: np.savez(f, cells=cells, **rec))
         put(cells, rec)
@@ -1030,8 +1222,8 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         raise SweepInterrupted(f"stopped after {ran} chunk(s): {int(done.sum())}/{n} cells "
                                f"done; run again with the same spec and out dir to resume")
     cells_run = ran * chunk if ran else 0
-    timing = dict(compile_time_s=float(t_compile), run_time_s=float(t_run),
-                  cells=int(n), cells_run=int(min(cells_run, n)),
+    timing = dict(compile_time_s=float(t_compile), setup_time_s=float(t_setup),
+                  run_time_s=float(t_run), cells=int(n), cells_run=int(min(cells_run, n)),
                   cells_per_s=float(min(cells_run, n) / t_run) if ran and t_run > 0 else float("nan"),
                   chunk=int(chunk), n_devices=len(devs), wall_time_s=time.perf_counter() - t0)
     return results.build_dataset(spec, grid, {k: v.reshape(grid.shape) for k, v in store.items()},
@@ -1054,7 +1246,7 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     ``low`` was not), ``bracket`` (smallest size known to fall), ``recovers_at_high``,
     ``falls_at_low``, ``diverged``, and the timing attributes. ``exact_chunk``: use
     ``chunk`` as given (padding) instead of capping it at the cell count, e.g. to reuse
-    the executable a sweep of the same LipmConfig compiled.
+    the executable a sweep of the same config (LipmConfig, or robot and MjxConfig) compiled.
     """
     from tqdm.auto import tqdm
 
@@ -1069,12 +1261,12 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
         from capjax.parallel import round_up
         chunk = round_up(int(chunk), len(devs))
     else:
-        chunk = effective_chunk(n, chunk, len(devs))
+        chunk = effective_chunk(n, chunk, len(devs), spec.plant)
     t0 = time.perf_counter()
     runner = Runner(spec.config, chunk, devs)
-    t_compile = runner.compile_time
-    if t_compile and progress:
-        print(f"compiled {chunk}-cell batch in {t_compile:.1f} s", flush=True)
+    t_compile, t_setup = runner.compile_time, runner.setup_time
+    if progress:
+        _report_compile(runner, spec)
     t_run0 = time.perf_counter()
 
     def evaluate(size):
@@ -1086,7 +1278,7 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
             params, pushes = grid.inputs(cells, size[cells])
             handles.append((cells, runner.dispatch(params, spec.gait, pushes)))
         for cells, h in handles:
-            rec = Runner.fetch(h)
+            rec = runner.fetch(h)
             ok[cells] = ~rec["fell"] & ~rec["diverged"]
             div[cells] = rec["diverged"]
         return ok, div
@@ -1115,8 +1307,8 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     best = np.where(ok_hi, b.high, np.where(ok_lo, lo, np.nan))
     bracket = np.where(ok_hi, np.nan, np.where(ok_lo, hi, b.low))
     evals = (b.n_iter + 2) * n
-    timing = dict(compile_time_s=float(t_compile), run_time_s=float(t_run), cells=int(n),
-                  rollouts=int(evals), cells_per_s=float(evals / t_run) if t_run > 0 else float("nan"),
+    timing = dict(compile_time_s=float(t_compile), setup_time_s=float(t_setup),
+                  run_time_s=float(t_run), cells=int(n), rollouts=int(evals), cells_per_s=float(evals / t_run) if t_run > 0 else float("nan"),
                   chunk=int(chunk), n_devices=len(devs), wall_time_s=time.perf_counter() - t0)
     data = {f"max_{b.over}": best, "bracket": bracket, "recovers_at_high": ok_hi,
             "falls_at_low": ~ok_lo, "diverged": div}
@@ -1132,20 +1324,21 @@ def find_boundary(directions: Sequence[float] = tuple(range(-180, 180, 15)),
                   strategy_sets: Sequence[str] | None = None, duration: float = 0.1,
                   height: float = 1.0, params: Mapping | None = None,
                   gait: Mapping | None = None, simulation: Mapping | None = None,
-                  robot: str = "chidori", chunk: int | None = None, devices=None,
-                  progress: bool = False, exact_chunk: bool = False):
+                  robot: str = "chidori", plant: str = "lipm", chunk: int | None = None,
+                  devices=None, progress: bool = False, exact_chunk: bool = False):
     """Largest recoverable impulse (N s; or magnitude, N) per direction (deg) x phase
     (fraction of single support) x support side [x strategy set], to ``tol``.
 
     ``params``/``gait``/``simulation`` are spec-style override tables (e.g.
-    ``{"stride_limits": {"forward": 0.3}}``). See :func:`run_boundary`.
+    ``{"stride_limits": {"forward": 0.3}}``); ``plant = "mjx"`` runs the full body (the
+    ``simulation`` table then holds MjxConfig fields). See :func:`run_boundary`.
     """
     axes: dict[str, Any] = {"direction": {"values": [float(d) for d in directions]},
                             "phase": {"values": [float(p) for p in phases]},
                             "support": {"values": list(supports)}}
     if strategy_sets is not None:
         axes["strategy_set"] = {"values": list(strategy_sets)}
-    raw = {"name": "boundary", "robot": robot, "plant": "lipm",
+    raw = {"name": "boundary", "robot": robot, "plant": plant,
            "simulation": dict(simulation or {}), "gait": dict(gait or {}),
            "params": dict(params or {}),
            "push": {"duration": float(duration), "height": float(height), "step": int(step)},

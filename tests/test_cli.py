@@ -47,6 +47,7 @@ def test_help(argv, capsys):
     assert "usage: capjax" in out
     if argv == ["sweep"]:
         assert "--out" in out and "--chunk" in out and "--devices" in out
+        assert "--plant" in out and "lipm" in out and "mjx" in out
 
 
 def test_tiny_sweep_end_to_end(spec_file, tmp_path, capsys):
@@ -101,4 +102,18 @@ def test_spec_command_prints_a_loadable_default(capsys):
     text = capsys.readouterr().out
     s = sweep.load_spec(text)
     assert s == sweep.default_spec()
+    assert s.plant == "mjx" and s.robot == "chidori"  # the full-body default study
+    assert s.grid().dims == ("direction", "impulse") and s.grid().n_cells <= 512
+    assert cli.main(["spec", "--plant", "lipm"]) == 0
+    s = sweep.load_spec(capsys.readouterr().out)
+    assert s == sweep.default_spec("lipm") and s.plant == "lipm"
     assert s.grid().shape == (24, 16, 2) and s.boundary is not None
+
+
+def test_plant_option_overrides_a_specs_plant(spec_file, capsys):
+    # the LIPM spec's dt (0.01 s) is not the full body's 2 ms step: named in the error
+    assert cli.main(["spec", str(spec_file), "--plant", "mjx"]) == 2
+    err = capsys.readouterr().err
+    assert "simulation.dt" in err and "mjx" in err
+    assert cli.main(["spec", str(spec_file), "--plant", "lipm"]) == 0
+    assert sweep.load_spec(capsys.readouterr().out) == sweep.load_spec(SPEC)

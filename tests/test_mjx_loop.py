@@ -19,7 +19,7 @@ CASES = [  # (step length m, push N, direction deg, onset s)
     (0.2, 0.0, 0.0, 1.3),      # 1 forward 2 m
     (0.0, 150.0, 0.0, 1.3),    # 2 small forward push: ZMP only
     (0.0, 150.0, 90.0, 1.3),   # 3 medium push to the left: modified step (fall mode off)
-    (0.0, 110.0, -90.0, 1.3),  # 4 push right during right support (1.0-1.56 s)
+    (0.0, 110.0, -90.0, 1.3),  # 4 push right during right single support (1.0-1.96 s)
     (0.0, 1000.0, 0.0, 1.3),   # 5 beyond the recoverable range
     (0.0, 120.0, -90.0, 1.3),  # 6 push right, a little more
 ]

@@ -118,7 +118,7 @@ def test_strategy_sets_are_cumulative():
     ({"push": {"duration": -0.1}}, "duration"),
     ({"simulation": {"dt": 0.01, "duration": -1.0}}, "duration"),
     ({"robot": "atlas"}, "atlas"),
-    ({"plant": "mjx"}, "mjx"),
+    ({"plant": "mjx"}, "mjx"),  # the LIPM's dt 0.01 s is not the robot's 2 ms step
     ({"plant": "bullet"}, "bullet"),
     ({"params": {"stride_limits": {"sideways": 0.1}}}, "sideways"),
     ({"params": {"t_min": 5.0}}, "t_min"),
@@ -135,7 +135,7 @@ def test_bad_specs_raise_config_error_naming_the_culprit(change, needle):
     if needle == "bogus":
         assert "impulse" in msg and "stride_limits.forward" in msg
     if needle == "mjx":
-        assert "not available" in msg
+        assert "simulation.dt" in msg and "0.002" in msg
 
 
 # ---- execution -----------------------------------------------------------------------------

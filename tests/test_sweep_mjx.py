@@ -1,0 +1,125 @@
+"""Full-body (MJX) sweeps: spec handling, and a tiny sweep end to end through the CLI.
+
+The end-to-end test compiles one batch of 2 full-body rollouts of 2 s (chidori; about a
+minute on a 2-core CPU) and runs the 4-cell sweep in 2 chunks (interrupted after the
+first, then resumed) and a 3-iteration bisection on that same executable. The rollouts
+run in float32 although the test session has x64 on (the sweep switches it off itself).
+"""
+
+import numpy as np
+import pytest
+
+from capjax import cli, results, sweep
+from capjax.errors import ConfigError
+
+SPEC = """
+name = "tiny_mjx"
+robot = "chidori"
+plant = "mjx"
+[simulation]
+duration = 2.0
+[params.strategies]
+fall_mode = 0.0
+[push]
+duration = 0.1
+phase = 0.1          # onset 1.0 + 0.1 x 0.96 s, early in the first right single support
+[axes]
+direction = {values = [90.0, -90.0]}
+impulse = {values = [0.0, 60.0]}
+[boundary]
+over = "impulse"
+high = 60.0
+tol = 30.0
+[boundary.axes]
+direction = {values = [90.0, -90.0]}
+"""
+
+
+def raw(**over):
+    s = sweep.load_spec(SPEC)
+    return {**s.raw, **over}
+
+
+# ---- specs (no rollouts) -------------------------------------------------------------------
+
+def test_mjx_spec_takes_the_robots_defaults_with_overrides_on_top():
+    s = sweep.load_spec(raw(params={"t_mgn": 0.15, "strategies": {"fall_mode": 0.0}},
+                            gait={"step_time": 1.1}))
+    assert s.plant == "mjx" and isinstance(s.config, sweep.MjxSweepConfig)
+    assert s.config.duration == 2.0 and s.config.standing_time == 1.0
+    assert s.config.dt == pytest.approx(0.002) and s.config.dtype == "float32"
+    assert s.params.com_height == pytest.approx(0.7074, abs=1e-3)  # chidori's, not 0.70
+    assert s.params.t_min == 0.8 and s.params.t_mgn == 0.15        # plant default + override
+    assert s.params.strategies.fall_mode == 0.0 and s.gait.step_time == 1.1
+    # phase -> onset uses the plant's standing time (1.0 s)
+    _, push = s.grid().inputs(np.arange(s.grid().n_cells))
+    np.testing.assert_allclose(push.onset, 1.0 + 0.1 * 1.1 * 0.8)
+    j = sweep.load_spec(raw(robot="jaxon"))  # any robot is accepted (not tuned yet)
+    assert j.params.mass > s.params.mass and j.config.robot == "jaxon"
+
+
+@pytest.mark.parametrize("sim,needle", [
+    ({"dt": 0.005}, "0.002"),
+    ({"fall_distance": 1.0}, "fall_com_ratio"),
+    ({"dtype": "float64"}, "float32"),
+    ({"duration": -1.0}, "duration"),
+    ({"decimation": 1.5}, "decimation"),
+    ({"cadence": 1.0}, "cadence"),
+])
+def test_bad_mjx_simulation_tables_name_the_problem(sim, needle):
+    with pytest.raises(ConfigError, match=needle):
+        sweep.load_spec(raw(simulation=sim))
+
+
+def test_default_studies():
+    d = sweep.default_spec()
+    assert d.plant == "mjx" and d.robot == "chidori" and d.grid().dims == ("direction", "impulse")
+    assert d.params.strategies.fall_mode == 0.0
+    lipm = sweep.default_spec("lipm")
+    assert lipm.plant == "lipm" and lipm.grid().shape == (24, 16, 2) and lipm.boundary
+
+
+# ---- end to end ----------------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_tiny_mjx_sweep_end_to_end(tmp_path, capsys):
+    spec_file = tmp_path / "tiny_mjx.toml"
+    spec_file.write_text(SPEC)
+    out = tmp_path / "out"
+    args = ["sweep", str(spec_file), "--out", str(out), "--chunk", "2", "--no-progress"]
+    assert cli.main(args + ["--max-chunks", "1"]) == 3
+    assert "resume" in capsys.readouterr().err
+    first = out / "chunks" / "chunk_00000.npz"
+    stamp = first.stat().st_mtime_ns
+    assert cli.main(args) == 0  # resumes: runs chunk 1, then the bisection, then plots
+    text = capsys.readouterr().out
+    assert first.stat().st_mtime_ns == stamp
+    assert "compile" in text and "cells/s" in text and str(out) in text
+    for f in ("results.nc", "boundary.nc", "region.png", "region.pdf", "heatmap_outcome.png",
+              "fall_detection.png"):
+        assert (out / f).stat().st_size > 0, f
+    assert (out / "region.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    ds = results.load_results(out / "results.nc")
+    assert dict(ds.sizes) == {"direction": 2, "impulse": 2}
+    assert ds.attrs["plant"] == "mjx" and ds.attrs["physics_dt_s"] == pytest.approx(0.002)
+    for k in sweep.record_fields("mjx"):
+        assert k in ds, k
+    assert ds["fell"].dtype == bool and ds["slip"].attrs["units"] == "m"
+    assert not ds["diverged"].any()
+    calm = ds.sel(impulse=0.0)
+    assert not calm["fell"].any() and not calm["detected"].any()
+    assert np.isnan(calm["t_touch"]).all() and np.isnan(calm["t_fall"]).all()
+    assert (calm["n_steps"] >= 1).all()                       # lifted off at 1.0 s
+    assert (calm["slip"] < 0.01).all() and (calm["zmp_error"] < 0.06).all()
+    assert (calm["step_shift"] < 1e-3).all() and (calm["theta_max"] < 0.1).all()
+    hard = ds.sel(impulse=60.0)  # 60 N s sideways: beyond what the steps can take
+    assert (hard["detected"] | hard["fell"]).all()
+    assert (hard["step_shift"] > 0.01).all()
+    agg = results.aggregate(ds, "direction")
+    assert float(agg["recovery_rate"].sel(impulse=0.0)) == 1.0
+
+    bd = results.load_results(out / "boundary.nc")
+    m = bd["max_impulse"].squeeze(drop=True)
+    assert m.dims == ("direction",) and not bd["falls_at_low"].any()
+    assert np.all((m.values >= 0.0) & (m.values < 60.0))
