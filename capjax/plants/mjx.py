@@ -30,7 +30,7 @@ import numpy as np
 from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
-from capjax.plants.lipm import initial_record_fields, update_record_fields
+from capjax.plants.lipm import Record, initial_record_fields, update_record_fields
 from capjax.push import push_force
 from capjax.wholebody import estimation as est_lib, swing as swing_lib
 
@@ -95,7 +95,7 @@ def gait_params_for(robot, **overrides) -> prm.GaitParams:
 
 
 @pytree_dataclass
-class MjxRecord:
+class MjxRecord(Record):
     """Per-rollout summary (scalars). The LIPM plant's fields (see
     :class:`capjax.plants.lipm.Record`) plus: t_touch, the time a non-foot geom first
     touched the floor (s, NaN if never), detect_to_touch (t_touch - t_detect, s),
@@ -104,20 +104,6 @@ class MjxRecord:
     forward_distance: final COG x (m), fall_posture_error: max |joint - fall posture| at
     the end (rad)."""
 
-    fell: jax.Array
-    t_fall: jax.Array
-    detected: jax.Array
-    t_detect: jax.Array
-    lead_time: jax.Array
-    margin: jax.Array
-    zmp_saturation: jax.Array
-    step_shift: jax.Array
-    time_shortened: jax.Array
-    time_extended: jax.Array
-    cmp_offset: jax.Array
-    theta_max: jax.Array
-    n_steps: jax.Array
-    diverged: jax.Array
     t_touch: jax.Array
     detect_to_touch: jax.Array
     zmp_error: jax.Array
