@@ -1,0 +1,82 @@
+"""Sweeps sharded over several (forced host) devices give the single-device results.
+
+Each run is a subprocess, because XLA's host device count is fixed when JAX starts:
+``XLA_FLAGS=--xla_force_host_platform_device_count=4``, then ``--devices 1`` or all 4.
+In float64: in float32 the per-device batch size changes XLA's vectorised math enough to
+flip the outcome of a cell on the recoverable boundary (seen: 1 of 64 cells). In float64
+the outcomes agree exactly (asserted); the continuous records do not always (seen in 1-2 of
+44 recovered cells: a touchdown or lift-off decided one or a few ticks apart moves
+time_extended/time_shortened by 0.01-0.05 s and cmp_offset by 1e-5 m), so only outcomes are
+compared here; making the sharded run bit-identical is open work (issue 6).
+"""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import xarray as xr
+
+SPEC = """
+name = "devices"
+robot = "chidori"
+[simulation]
+dt = 0.01
+duration = 3.0
+dtype = "float64"
+[push]
+duration = 0.1
+phase = 0.5
+[axes]
+direction = {values = [0.0, 90.0, 180.0, -90.0]}
+impulse = {start = 5.0, stop = 75.0, num = 16}
+"""
+FIELDS_EXACT = ("fell", "detected", "n_steps", "diverged")
+
+
+def _sweep(spec, out, *extra):
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
+    code = "import sys; from capjax import cli; sys.exit(cli.main(sys.argv[1:]))"
+    return subprocess.run([sys.executable, "-c", code, "sweep", str(spec), "--out", str(out),
+                           "--chunk", "16", "--no-boundary", "--no-plots", "--no-progress", *extra],
+                          env=env, capture_output=True, text=True, timeout=600)
+
+
+def _same(a, b):
+    for f in FIELDS_EXACT:
+        np.testing.assert_array_equal(a[f].values, b[f].values, err_msg=f)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("devices")
+    spec = tmp / "spec.toml"
+    spec.write_text(SPEC)
+    r1 = _sweep(spec, tmp / "one", "--devices", "1")
+    r4 = _sweep(spec, tmp / "four")
+    assert r1.returncode == 0, r1.stderr[-2000:]
+    assert r4.returncode == 0, r4.stderr[-2000:]
+    return spec, tmp, r1, r4
+
+
+def test_four_devices_equal_one(runs):
+    spec, tmp, r1, r4 = runs
+    assert "cpu x4" in r4.stdout and "cpu x1" in r1.stdout, (r1.stdout[-300:], r4.stdout[-300:])
+    with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
+            xr.open_dataset(tmp / "four" / "results.nc", engine="h5netcdf") as b:
+        _same(a, b)
+        assert 0 < int(a["fell"].values.sum()) < a["fell"].size  # both outcomes present
+
+
+def test_resume_across_device_counts(runs):
+    """Started on 4 devices and stopped after one chunk, finished on 1: the same dataset."""
+    spec, tmp, r1, _ = runs
+    part = _sweep(spec, tmp / "mixed", "--max-chunks", "1")
+    assert part.returncode == 3, part.stderr[-2000:]
+    rest = _sweep(spec, tmp / "mixed", "--devices", "1")
+    assert rest.returncode == 0, rest.stderr[-2000:]
+    with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
+            xr.open_dataset(tmp / "mixed" / "results.nc", engine="h5netcdf") as b:
+        _same(a, b)
