@@ -31,10 +31,11 @@ def main(argv=None):
           f"robot {args.robot}, {args.duration} s rollouts, float32")
     print(f"{'batch':>7} {'bare compile s':>15} {'bare steps/s':>13} {'loop compile s':>15} "
           f"{'loop steps/s':>13} {'loop/bare':>10}")
+    from capjax import robots
+    # the physics step from the model alone (building an MjxPlant here would cost ~10 s)
+    steps = int(round(args.duration / robots.load_robot(args.robot).mj_model.opt.timestep))
     for b in args.batches:
         b = parallel.round_up(b, n)
-        from capjax.plants import mjx as pm
-        steps = int(round(args.duration / pm.MjxPlant(args.robot).timestep))
         tc_b, _, sps_b = bench.bench_mjx_bare(args.robot, b, steps, args.repeats)
         tc_l, _, sps_l = bench.bench_mjx_closed(args.robot, b, args.duration, args.repeats)
         print(f"{b:>7} {tc_b:>15.1f} {sps_b:>13,.0f} {tc_l:>15.1f} {sps_l:>13,.0f} {sps_l / sps_b:>10.2f}",
