@@ -1,4 +1,4 @@
-"""Command line: ``capjax sweep | boundary | plot | spec | bench``.
+"""Command line: ``capjax sweep | boundary | tune | plot | spec | bench``.
 
 Examples::
 
@@ -7,6 +7,7 @@ Examples::
     capjax sweep studies/forward_impulse.toml --out results/forward_impulse
     capjax boundary studies/ablation.toml --tol 0.25
     capjax plot results/default/results.nc --out figs
+    capjax tune studies/tune_stride.toml           # stride limits by gradient -> results/tune_stride
     capjax spec > my_study.toml                    # the default spec, to edit
     capjax spec --plant lipm > my_lipm_study.toml
     capjax bench --batches 1024 4096
@@ -17,6 +18,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+
+import numpy as np
 
 EPILOG = """\
 A sweep writes into --out: spec.toml (the spec, compared on resume), sweep.json and
@@ -99,6 +102,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tol", type=float, default=None,
                    help="tolerance (N s or N), overrides boundary.tol")
     _add_run_options(p)
+    p.add_argument("--no-plots", action="store_true", help="write no figures")
+
+    p = sub.add_parser("tune", help="tune controller parameters by gradient (optax)",
+                       description="Minimise cost - softmin (or mean) of the capturability "
+                       "margins of SPEC's training pushes ([axes]) over the parameters of its "
+                       "[tune] table (Adam in box-normalised coordinates, projected into the "
+                       "box). Writes tune.nc (the history), tuned.toml (the best parameters as "
+                       "a [params] table) and tune.png/pdf into --out.",
+                       epilog="Tune spec format: the module doc of capjax.tune, or "
+                       "studies/tune_stride.toml (LIPM, reverse-mode gradients; plant 'mjx' "
+                       "uses forward mode, one JVP per tuned parameter).",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("spec", metavar="SPEC", help="tune spec file (.toml, .yaml)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output directory (default: results/<spec name>)")
+    p.add_argument("--steps", type=int, default=None, metavar="N",
+                   help="optimiser steps (default: tune.steps of SPEC)")
+    p.add_argument("--devices", type=int, default=None, metavar="N",
+                   help="shard the training batch over the first N devices (default: all)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
 
     p = sub.add_parser("plot", help="figures of a results.nc (and boundary.nc beside it)",
@@ -307,6 +330,42 @@ def cmd_boundary(args) -> int:
     return 0
 
 
+def cmd_tune(args) -> int:
+    from capjax import plot, results, tune
+    spec = tune.load_tune_spec(args.spec)
+    out = args.out if args.out is not None else Path("results") / spec.name
+    out.mkdir(parents=True, exist_ok=True)
+    n = spec.sweep.grid().n_cells
+    steps = spec.steps if args.steps is None else args.steps
+    names = ", ".join(t.path for t in spec.params)
+    print(f"tune {spec.name!r} ({spec.sweep.plant} plant, {spec.sweep.robot}): {names} over "
+          f"{n} training pushes, {steps} steps -> {out}", flush=True)
+    ds = tune.run_tune(spec, steps=args.steps, devices=args.devices,
+                       progress=not args.no_progress)
+    (out / "spec.toml").write_text(spec.to_toml())
+    written = [results.save_results(ds, out / "tune.nc")]
+    best = tune.best_params(ds)
+    p = out / "tuned.toml"
+    p.write_text(tune.params_toml(best))
+    written.append(p)
+    if not args.no_plots:
+        written += plot.plot_tune(ds, out / "tune")
+    a = ds.attrs
+    print(f"tune: compile {a['compile_time_s']:.1f} s, run {a['run_time_s']:.1f} s on "
+          f"{a['device']} ({a['gradient_mode']}-mode gradients)")
+    i = int(np.nanargmin(ds["loss"].values))
+    for k, v in best.items():
+        print(f"  {k}: {float(ds['value'].values[0, list(best).index(k)]):.4g} -> {v:.4g} "
+              f"{tune.sw.param_units(k)}")
+    print(f"  worst training margin {float(ds['margin_min'][0]):.3f} -> "
+          f"{float(ds['margin_min'][i]):.3f} m; falls {int(ds['n_fell'][0])} -> "
+          f"{int(ds['n_fell'][i])} of {a['n_pushes']}")
+    if int(ds["skipped"].sum()):
+        print(f"warning: {int(ds['skipped'].sum())} step(s) skipped (non-finite gradient)")
+    _report(out, written)
+    return 0
+
+
 def cmd_plot(args) -> int:
     from capjax import plot, results
     ds = results.load_results(args.results)
@@ -348,7 +407,7 @@ def main(argv=None) -> int:
             from capjax import bench
             bench.run(args)
             return 0
-        return {"sweep": cmd_sweep, "boundary": cmd_boundary, "plot": cmd_plot,
+        return {"sweep": cmd_sweep, "boundary": cmd_boundary, "tune": cmd_tune, "plot": cmd_plot,
                 "spec": cmd_spec}[args.command](args)
     except SweepInterrupted as e:
         print(f"capjax: {e}", file=sys.stderr)

@@ -8,6 +8,8 @@
   position / step timing / angular momentum / fall detected) over the same plane.
 * :func:`plot_regimes` -- the strategy quantities along the push size at one onset, with
   the regime bands and their boundaries.
+* :func:`plot_tune` -- a tuning run: loss, objective and worst margin, and the tuned
+  parameters within their boxes, per iteration.
 * :func:`plot_fall_detection` -- lead time of the detection before the fall, and
   detections on recoverable pushes, vs push size.
 
@@ -32,7 +34,7 @@ from capjax import results  # noqa: E402
 from capjax.sweep import STRATEGY_LABELS  # noqa: E402
 
 __all__ = ["plot_all", "plot_fall_detection", "plot_heatmaps", "plot_region",
-           "plot_regimes", "plot_strategy_map"]
+           "plot_regimes", "plot_strategy_map", "plot_tune"]
 
 FORMATS = ("png", "pdf")
 _TIMING_DIMS = ("onset", "phase")
@@ -561,3 +563,40 @@ def plot_all(ds: xr.Dataset | None, out_dir, boundary: xr.Dataset | None = None,
     paths += plot_regimes(ds, out_dir / "regimes", formats)
     paths += plot_fall_detection(ds, out_dir / "fall_detection", formats)
     return paths
+
+
+def plot_tune(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
+    """History of a :func:`capjax.tune.run_tune` Dataset: loss terms (cm) and the tuned
+    parameters (their values, drawn within their boxes) against the iteration."""
+    it = ds["iteration"].values
+    from matplotlib.ticker import MaxNLocator
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.4), constrained_layout=True)
+    for k, style, lab in (("loss", "-", "loss (cost - objective)"),
+                          ("objective", "--", f"objective ({ds.attrs.get('objective', '')})"),
+                          ("margin_min", ":", "worst training margin")):
+        a.plot(it, 100 * ds[k].values, style, label=lab)
+    a.axhline(0, color="0.6", lw=0.8)
+    a.set_xlabel("iteration")
+    a.set_ylabel("cm")
+    a.set_title(f"{ds.attrs.get('title', 'tune')}: loss terms")
+    fell = ds["n_fell"].values
+    if fell.any():
+        a2 = a.twinx()
+        a2.step(it, fell, where="post", color="C3", alpha=0.5, lw=1)
+        a2.set_ylabel("training pushes that fell", color="C3")
+        a2.tick_params(axis="y", colors="C3")
+        a2.set_ylim(bottom=0)
+        a2.yaxis.set_major_locator(MaxNLocator(integer=True))
+    a.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8)
+    lo, hi = ds["low"].values, ds["high"].values
+    units = ds["param_units"].values
+    for j, name in enumerate(ds["param"].values):
+        v = ds["value"].values[:, j]
+        b.plot(it, (v - lo[j]) / (hi[j] - lo[j]), label=f"{name}: {v[0]:.3g} -> {v[-1]:.3g} "
+               f"{units[j]} (box {lo[j]:g}-{hi[j]:g})")
+    b.set_ylim(-0.05, 1.05)
+    b.set_xlabel("iteration")
+    b.set_ylabel("position in the box (0 = low, 1 = high)")
+    b.set_title("tuned parameters")
+    b.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=8)
+    return _save(fig, stem, formats)

@@ -498,13 +498,9 @@ def _parse_push(table: Mapping) -> dict[str, Any]:
     return out
 
 
-def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
-    """Parse a spec from a ``.toml``/``.yaml``/``.yml`` path, a TOML string or a mapping.
-
-    Raises:
-        ConfigError: unknown key, axis, robot or plant; empty range; a value out of range
-            (the message names it and what is allowed).
-    """
+def read_spec(source: str | Path | Mapping[str, Any]) -> dict:
+    """The raw table of a spec: a ``.toml``/``.yaml``/``.yml`` path (safe loaders only), a
+    TOML string or a mapping. Raises :class:`ConfigError` for a missing or malformed file."""
     if isinstance(source, Mapping):
         raw = dict(source)
     else:
@@ -535,8 +531,17 @@ def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
                 raise ConfigError(f"spec: not valid TOML ({e})") from e
     if not isinstance(raw, Mapping):
         raise ConfigError(f"a spec must be a table of {_fmt_allowed(_TOP_KEYS)}")
-    raw = _plain(raw)
-    return _build_spec(raw)
+    return _plain(raw)
+
+
+def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
+    """Parse a spec from a ``.toml``/``.yaml``/``.yml`` path, a TOML string or a mapping.
+
+    Raises:
+        ConfigError: unknown key, axis, robot or plant; empty range; a value out of range
+            (the message names it and what is allowed).
+    """
+    return _build_spec(read_spec(source))
 
 
 def _plain(x):

@@ -80,3 +80,43 @@ def test_resume_across_device_counts(runs):
     with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
             xr.open_dataset(tmp / "mixed" / "results.nc", engine="h5netcdf") as b:
         _same(a, b)
+
+
+TUNE_SPEC = SPEC.replace("impulse = {start = 5.0, stop = 75.0, num = 16}",
+                         "impulse = {values = [15.0, 30.0, 45.0]}") + """
+[tune]
+steps = 1
+[tune.params]
+"stride_limits.forward" = {low = 0.15, high = 0.5, cost = 0.05}
+"t_min" = {low = 0.3, high = 0.8}
+"""
+TUNE_CODE = """
+import json, sys
+from capjax import tune
+spec = tune.load_tune_spec(open(sys.argv[1]).read())
+prob = tune.Problem(spec, devices=int(sys.argv[2]))
+loss, g, aux = prob.loss_and_grad(prob.u0())
+print(json.dumps({"n_dev": len(prob.devices), "loss": loss, "grad": list(g),
+                  "n_fell": aux["n_fell"]}))
+"""
+
+
+def test_tune_gradient_same_on_four_devices(tmp_path):
+    """A tune step's loss and gradient: 12 training pushes (padded to 12 on 4 devices) on
+    1 and on 4 forced host devices, float64."""
+    import json
+    spec = tmp_path / "tune.toml"
+    spec.write_text(TUNE_SPEC)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
+    out = {}
+    for n in (1, 4):
+        r = subprocess.run([sys.executable, "-c", TUNE_CODE, str(spec), str(n)], env=env,
+                           capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out[n] = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out[1]["n_dev"] == 1 and out[4]["n_dev"] == 4
+    assert out[1]["n_fell"] == out[4]["n_fell"]
+    np.testing.assert_allclose(out[4]["loss"], out[1]["loss"], rtol=1e-9)
+    np.testing.assert_allclose(out[4]["grad"], out[1]["grad"], rtol=1e-7, atol=1e-10)
+    assert max(abs(x) for x in out[1]["grad"]) > 1e-3
