@@ -1,26 +1,62 @@
-"""Throughput benchmarks (``capjax bench``): closed-loop steps per second on this device."""
+"""Throughput benchmarks (``capjax bench``), measured side by side on one device.
+
+``capjax bench`` (``--plant all``, the default) prints, for each batch size: bare MJX
+physics steps per second of the robot (position servos holding the nominal posture, no
+controller), the closed loop (controller + IK + MJX) steps per second, their ratio, the
+compile time of each, and the device memory per rollout (arguments, outputs and
+temporaries of the compiled program); C MuJoCo's bare-physics rate on every CPU core of
+the machine (``mujoco.rollout``, one thread per core) and the closed loop's multiple of
+it; the LIPM plant's controller steps per second; the largest batch that fits the device
+memory; and the wall time of a full-body push sweep (default 10,000 pushes of 4 s
+rollouts) with its setup, compile and run times. The single-plant modes
+(``--plant lipm|mjx|mjx-bare|c-mujoco``) print one of these tables alone.
+
+Steps per second count physics steps (MJX, C MuJoCo) or controller ticks (LIPM):
+rollouts x steps / best run time of ``--repeats`` runs after a warm-up. On a CPU the batch
+is sharded over one XLA host device per core.
+"""
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 
+#: Default batch sizes per platform (a CPU is too slow for GPU-sized batches).
+DEFAULT_BATCHES = {"cpu": ("16", "64"), "gpu": ("1024", "4096", "16384", "fit")}
 
-def _time_compiled(fn, arg, repeats):
-    """Compile ``fn`` for ``arg``, warm up once, return (compile s, best run s)."""
+
+def _memory_per_rollout(compiled, batch: int, n_dev: int) -> float:
+    """Bytes of device memory per rollout of a compiled sharded program (NaN if unknown)."""
+    try:
+        m = compiled.memory_analysis()
+    except Exception:  # noqa: BLE001 - backends without memory analysis
+        return float("nan")
+    if m is None:
+        return float("nan")
+    per_dev = (m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+               - m.alias_size_in_bytes)
+    return per_dev * n_dev / batch
+
+
+def _time_compiled(fn, args, repeats, n_dev=1, batch=1):
+    """Compile ``fn`` for ``args``, warm up once, time ``repeats`` runs.
+    Returns dict(compile_s, run_s (best), bytes_per_rollout)."""
     import jax
+    args = args if isinstance(args, tuple) else (args,)
     t0 = time.perf_counter()
-    compiled = fn.lower(arg).compile()
+    compiled = fn.lower(*args).compile()
     t_compile = time.perf_counter() - t0
-    jax.block_until_ready(compiled(arg))
+    jax.block_until_ready(compiled(*args))
     times = []
-    for _ in range(repeats):
+    for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        jax.block_until_ready(compiled(arg))
+        jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t0)
-    return t_compile, min(times)
+    return dict(compile_s=t_compile, run_s=min(times),
+                bytes_per_rollout=_memory_per_rollout(compiled, batch, n_dev))
 
 
 def lipm_pushes(n, seed=0):
@@ -33,9 +69,9 @@ def lipm_pushes(n, seed=0):
                    height=f(np.ones(n)))
 
 
-def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None):
-    """Returns (compile s, run s, controller steps/s) of a ``batch`` of LIPM rollouts
-    sharded over ``devices`` (default all)."""
+def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None) -> dict:
+    """A ``batch`` of LIPM closed-loop rollouts sharded over ``devices`` (default all):
+    dict(compile_s, run_s, steps_per_s (controller ticks), bytes_per_rollout)."""
     import jax
     import capjax as cj
     from capjax import parallel
@@ -44,19 +80,21 @@ def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None):
     mesh = parallel.batch_mesh(devices)
     pushes = parallel.shard_batch(lipm_pushes(batch), mesh)
     fn = jax.jit(lambda p: cj.simulate_batch(params, gait, p, cfg)[0])
-    t_compile, t_run = _time_compiled(fn, pushes, repeats)
-    return t_compile, t_run, batch * cfg.n_steps / t_run
+    r = _time_compiled(fn, pushes, repeats, mesh.size, batch)
+    r["steps_per_s"] = batch * cfg.n_steps / r["run_s"]
+    return r
 
 
-def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None):
-    """Bare MJX physics (no controller): (compile s, run s, steps/s) for ``batch`` worlds
-    holding the nominal posture under their position servos, sharded over ``devices``."""
+def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solver=None) -> dict:
+    """Bare MJX physics (no controller) of ``batch`` worlds holding the nominal posture
+    under their position servos (joints perturbed by 0.01 rad so the worlds differ),
+    sharded over ``devices``: dict(compile_s, run_s, steps_per_s, bytes_per_rollout)."""
     import jax
     import jax.numpy as jnp
     import mujoco
     from mujoco import mjx
     from capjax import parallel, robots
-    robot = robots.load_robot(robot_name)
+    robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model
     d = mujoco.MjData(m)
     d.qpos[:] = robot.qpos0
@@ -66,7 +104,6 @@ def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None):
     dx = mjx.put_data(m, d)
     mesh = parallel.batch_mesh(devices)
     rng = np.random.default_rng(0)
-    # small joint perturbations so the worlds differ
     qpos = np.repeat(robot.qpos0[None], batch, 0)
     qpos[:, 7:] += rng.normal(0, 0.01, (batch, m.nq - 7))
     batched = jax.vmap(lambda q: dx.replace(qpos=q))(jnp.asarray(qpos, dx.qpos.dtype))
@@ -77,103 +114,318 @@ def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None):
             return jax.vmap(lambda di: mjx.step(mx, di))(x), None
         return jax.lax.scan(body, dxb, None, length=n_steps)[0]
 
-    fn = jax.jit(roll)
-    t_compile, t_run = _time_compiled(fn, batched, repeats)
-    return t_compile, t_run, batch * n_steps / t_run
+    r = _time_compiled(jax.jit(roll), batched, repeats, mesh.size, batch)
+    r["steps_per_s"] = batch * n_steps / r["run_s"]
+    return r
 
 
-def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None):
-    """Controller + IK + MJX closed loop: (compile s, run s, physics steps/s) for ``batch``
-    pushed rollouts of ``duration`` s, sharded over ``devices``."""
+def _float32(fn):
+    """Run a benchmark with x64 off (float32 throughout, also in a float64 session)."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapped(*a, **k):
+        import jax
+        with jax.enable_x64(False):
+            return fn(*a, **k)
+
+    return wrapped
+
+
+bench_mjx_bare = _float32(bench_mjx_bare)
+
+
+def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, solver=None,
+                     **config) -> dict:
+    """Controller + IK + MJX closed loop: ``batch`` rollouts of ``duration`` s pushed at
+    mid-rollout (0-600 N, 0.1 s, random directions), sharded over ``devices``, through the
+    same compiled executable a sweep uses (:class:`capjax.sweep.Runner`, cached: a sweep of
+    the same config and chunk size compiles nothing more); ``config`` overrides
+    :class:`capjax.plants.mjx.MjxConfig` fields, ``solver`` the robot's
+    :class:`capjax.robots.SolverSettings`. dict(compile_s, setup_s, run_s, steps_per_s
+    (physics steps), bytes_per_rollout)."""
     import jax
-    from capjax import parallel
+    from capjax import sweep
     from capjax.plants import mjx as pm
-    plant = pm.MjxPlant(robot_name)
-    cfg = pm.MjxConfig(duration=duration)
-    params, gait = plant.default_params(), plant.default_gait()
+    if solver is None:
+        plant = sweep.mjx_plant(robot_name)
+        cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
+                                   timestep=plant.timestep)
+    else:
+        plant = sweep.mjx_plant(robot_name, solver)
+        cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
+                                   timestep=plant.timestep, solver=solver)
+    runner = sweep.Runner(cfg, batch, devices)
     pushes = lipm_pushes(batch)
-    pushes = pushes.replace(onset=pushes.onset * 0 + 0.5 * duration)
-    mesh = parallel.batch_mesh(devices)
-    pushes = parallel.shard_batch(pushes, mesh)
-    roll = plant.rollout_fn(cfg)
-    fn = jax.jit(lambda q: jax.vmap(lambda pi: roll(params, gait, pi)[0])(q))
-    t_compile, t_run = _time_compiled(fn, pushes, repeats)
-    n_phys = int(round(duration / plant.timestep))
-    return t_compile, t_run, batch * n_phys / t_run
+    pushes = jax.tree_util.tree_map(np.asarray, pushes.replace(onset=pushes.onset * 0 + 0.5 * duration))
+    params = sweep._broadcast_params(plant.default_params(), batch)
+    args = runner._put(params, plant.default_gait(), pushes)
+    with sweep._precision(cfg):
+        jax.block_until_ready(runner.compiled(*args))
+        times = []
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            jax.block_until_ready(runner.compiled(*args))
+            times.append(time.perf_counter() - t0)
+    n_phys = int(round(duration / plant.timestep)) // cfg.mjx.decimation * cfg.mjx.decimation
+    n_dev = len(runner.devices)
+    return dict(compile_s=runner.compile_time, setup_s=runner.setup_time, run_s=min(times),
+                steps_per_s=batch * n_phys / min(times),
+                bytes_per_rollout=(runner.device_bytes or float("nan")) * n_dev / batch)
 
 
-def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None):
-    """C MuJoCo bare physics with ``mujoco.rollout`` on ``threads`` threads (default all
-    cores): (run s, steps/s)."""
-    import os
+def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None, solver=None) -> dict:
+    """C MuJoCo bare physics with ``mujoco.rollout`` on ``threads`` threads (default every
+    core), same worlds as :func:`bench_mjx_bare`: dict(run_s, steps_per_s, threads)."""
     import mujoco
     from mujoco import rollout
     from capjax import robots
-    robot = robots.load_robot(robot_name)
+    robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model
     threads = threads or os.cpu_count() or 1
     datas = [mujoco.MjData(m) for _ in range(threads)]
     d = mujoco.MjData(m)
-    d.qpos[:] = robot.qpos0
-    d.ctrl[:] = robot.ctrl0
-    mujoco.mj_forward(m, d)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
-    state = np.zeros(mujoco.mj_stateSize(m, spec))
-    mujoco.mj_getState(m, d, state, spec)
-    init = np.repeat(state[None], batch, 0)
-    ctrl = np.repeat(np.repeat(robot.ctrl0[None, None], n_steps, 1), batch, 0)
+    rng = np.random.default_rng(0)
+    init = np.zeros((batch, mujoco.mj_stateSize(m, spec)))
+    for i in range(batch):
+        d.qpos[:] = robot.qpos0
+        d.qpos[7:] += rng.normal(0, 0.01, m.nq - 7)
+        d.qvel[:] = 0
+        mujoco.mj_forward(m, d)
+        mujoco.mj_getState(m, d, init[i], spec)
+    ctrl = np.broadcast_to(robot.ctrl0[None, None], (batch, n_steps, m.nu)).copy()
     rollout.rollout(m, datas, init[:threads], ctrl[:threads])  # warm-up
     t0 = time.perf_counter()
     rollout.rollout(m, datas, init, ctrl)
     t_run = time.perf_counter() - t0
-    return t_run, batch * n_steps / t_run
+    return dict(run_s=t_run, steps_per_s=batch * n_steps / t_run, threads=threads)
 
+
+def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
+                chunk=None) -> dict:
+    """Wall time of a full-body sweep of ``n_cells`` random pushes (direction, impulse
+    0-38 N s, onset phase of the first right single support; 0.1 s; ``duration`` s
+    rollouts), chunk chosen to fit the device (:func:`capjax.sweep.choose_chunk`) unless
+    given: dict(setup_s, compile_s, run_s, wall_s, cells_per_s, chunk, note, n_fell)."""
+    from capjax import sweep
+    raw = {"name": "bench_sweep", "robot": robot_name, "plant": "mjx", "seed": 0,
+           "simulation": {"duration": float(duration)},
+           "gait": {"step_time": 1.2, "ds_ratio": 0.2},
+           "params": {"strategies": {"fall_mode": 0.0}},
+           "push": {"duration": 0.1, "height": 1.0, "support": "right", "step": 0},
+           "axes": {"direction": {"random": {"low": -180.0, "high": 180.0}, "num": n_cells},
+                    "impulse": {"random": {"low": 0.0, "high": 38.0}, "num": n_cells},
+                    "phase": {"random": {"low": 0.0, "high": 1.0}, "num": n_cells}}}
+    spec = sweep.load_spec(raw)
+    devs = sweep._devices(devices)
+    t0 = time.perf_counter()
+    sweep.mjx_plant(robot_name)  # the MJX model and its layout (cached per process)
+    t_setup = time.perf_counter() - t0
+    if chunk is None:
+        chunk, note = sweep.choose_chunk(spec.config, n_cells, devs)  # compiles on a GPU
+    else:
+        note = f"chunk {chunk} cells (given)"
+    t_choose = time.perf_counter() - t0 - t_setup
+    ds = sweep.run_sweep(spec, None, chunk=chunk, devices=devs, progress=False)
+    wall = time.perf_counter() - t0
+    a = ds.attrs
+    return dict(setup_s=t_setup, compile_s=t_choose + a["compile_time_s"], run_s=a["run_time_s"],
+                wall_s=wall, cells_per_s=n_cells / a["run_time_s"], chunk=int(a["chunk"]),
+                note=note, n_fell=int(ds["fell"].sum()), n_diverged=int(ds["diverged"].sum()),
+                n_cells=n_cells)
+
+
+# ---- command line ---------------------------------------------------------------------------
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--plant", choices=["lipm", "mjx", "mjx-bare", "c-mujoco"], default="lipm",
-                    help="lipm: controller + LIPM plant; mjx: controller + IK + MJX closed loop; "
-                         "mjx-bare: MJX physics alone; c-mujoco: C MuJoCo rollout on every core")
+    ap.add_argument("--plant", choices=["all", "lipm", "mjx", "mjx-bare", "c-mujoco"],
+                    default="all",
+                    help="all (default): every figure side by side; lipm: controller + LIPM "
+                         "plant; mjx: controller + IK + MJX closed loop; mjx-bare: MJX physics "
+                         "alone; c-mujoco: C MuJoCo rollout on every core")
     ap.add_argument("--robot", default="chidori", help="robot for the physics benchmarks")
-    ap.add_argument("--steps", type=int, default=200, help="physics steps per world (mjx/c)")
-    ap.add_argument("--batches", type=int, nargs="+", default=[256, 1024, 4096])
-    ap.add_argument("--duration", type=float, default=4.0, help="rollout length (s)")
-    ap.add_argument("--dt", type=float, default=0.005, help="control period (s)")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--batches", nargs="+", default=None, metavar="B",
+                    help="batch sizes; 'fit' = the largest the device memory holds (from the "
+                         "closed loop's measured memory per rollout); default: 16 64 on a CPU, "
+                         "1024 4096 16384 fit on a GPU")
+    ap.add_argument("--duration", type=float, default=None,
+                    help="rollout length (s); default 1.0 for MJX/C MuJoCo, 4.0 for the LIPM")
+    ap.add_argument("--steps", type=int, default=None,
+                    help="physics steps per world of mjx-bare/c-mujoco (default: duration / "
+                         "physics step)")
+    ap.add_argument("--dt", type=float, default=0.005, help="LIPM control period (s)")
+    ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--devices", type=int, default=None,
                     help="use only the first N devices (default: all)")
+    ap.add_argument("--threads", type=int, default=None,
+                    help="C MuJoCo threads (default: every core)")
+    ap.add_argument("--c-batch", type=int, default=4096,
+                    help="worlds of the C MuJoCo run (its rate does not depend on the batch "
+                         "beyond the thread count)")
+    ap.add_argument("--sweep-cells", type=int, default=10000,
+                    help="pushes of the timed full-body sweep (--plant all; 0: skip it)")
+    ap.add_argument("--sweep-duration", type=float, default=4.0,
+                    help="rollout length of the timed sweep (s)")
+
+
+def _batches(args, platform):
+    vals = args.batches or DEFAULT_BATCHES.get(platform, DEFAULT_BATCHES["gpu"])
+    out = []
+    for v in vals:
+        if str(v) == "fit":
+            out.append("fit")
+            continue
+        try:
+            b = int(v)
+        except ValueError:
+            raise SystemExit(f"capjax bench: --batches {v!r}: a positive integer or 'fit'")
+        if b < 1:
+            raise SystemExit(f"capjax bench: --batches {b}: must be >= 1")
+        out.append(b)
+    return out
+
+
+def _fit_batch(bytes_per_rollout, devs, n_dev):
+    from capjax import sweep
+    limit = sweep.device_memory(devs[0])
+    if limit is None or not np.isfinite(bytes_per_rollout):
+        return None, None
+    b = int(sweep.MEMORY_FRACTION * limit * n_dev / bytes_per_rollout)
+    return 2 ** int(np.floor(np.log2(max(b, n_dev)))), limit
+
+
+def _versions():
+    from capjax import results
+    return ", ".join(f"{p} {results._version(p)}" for p in ("jax", "jaxlib", "mujoco", "mujoco-mjx"))
 
 
 def run(args) -> None:
-    import os
     import jax
     devs = jax.devices()[: args.devices] if args.devices else jax.devices()
+    n_dev = len(devs)
     d = devs[0]
-    what = {"lipm": f"controller + LIPM plant, dt {args.dt} s, {args.duration} s rollouts",
-            "mjx-bare": f"bare MJX {args.robot}, {args.steps} steps",
-            "mjx": f"closed loop (controller + IK + MJX) {args.robot}, {args.duration} s rollouts",
-            "c-mujoco": f"C MuJoCo {args.robot}, mujoco.rollout on {os.cpu_count()} threads, "
-                        f"{args.steps} steps"}[args.plant]
-    print(f"device: {d.platform} {getattr(d, 'device_kind', '')} x{len(devs)}, jax {jax.__version__}, "
-          f"{what}")
-    print(f"{'batch':>8} {'compile s':>10} {'run s':>8} {'steps/s':>14}")
-    for b in args.batches:
-        b = -(-b // len(devs)) * len(devs)
-        if args.plant == "lipm":
-            tc, tr, sps = bench_lipm(b, args.duration, args.dt, args.repeats, devs)
-        elif args.plant == "mjx":
-            tc, tr, sps = bench_mjx_closed(args.robot, b, args.duration, args.repeats, devs)
+    kind = getattr(d, "device_kind", "")
+    print(f"device: {d.platform} {kind} x{n_dev}; host: {os.cpu_count()} CPU cores; "
+          f"{_versions()}; float32", flush=True)
+    cache = jax.config.jax_compilation_cache_dir
+    print(f"persistent compilation cache: {cache or 'off (set JAX_COMPILATION_CACHE_DIR)'}")
+    batches = _batches(args, d.platform)
+    if args.plant == "lipm":
+        _lipm_table(args, batches, devs)
+        return
+    if args.plant == "all":
+        _all(args, batches, devs)
+        return
+    duration = args.duration or 1.0
+    print(f"{'batch':>8} {'compile s':>10} {'run s':>8} {'steps/s':>14} {'KiB/rollout':>12}")
+    for b in batches:
+        if b == "fit":
+            continue
+        b = -(-b // n_dev) * n_dev
+        if args.plant == "mjx":
+            r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs)
         elif args.plant == "mjx-bare":
-            tc, tr, sps = bench_mjx_bare(args.robot, b, args.steps, args.repeats, devs)
+            r = bench_mjx_bare(args.robot, b, _n_steps(args, duration), args.repeats, devs)
         else:
-            tc = 0.0
-            tr, sps = bench_c_mujoco(args.robot, b, args.steps)
-        print(f"{b:>8} {tc:>10.2f} {tr:>8.3f} {sps:>14,.0f}", flush=True)
+            r = dict(compile_s=0.0, bytes_per_rollout=float("nan"),
+                     **bench_c_mujoco(args.robot, b, _n_steps(args, duration), args.threads))
+        print(f"{b:>8} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} {r['steps_per_s']:>14,.0f} "
+              f"{r['bytes_per_rollout'] / 1024:>12.1f}", flush=True)
+
+
+def _n_steps(args, duration):
+    from capjax import robots
+    if args.steps:
+        return args.steps
+    return int(round(duration / robots.load_robot(args.robot).mj_model.opt.timestep))
+
+
+def _lipm_table(args, batches, devs):
+    n_dev = len(devs)
+    duration = args.duration or 4.0
+    print(f"LIPM plant: controller + exact LIPM, dt {args.dt} s, {duration} s rollouts "
+          f"(steps = controller ticks)")
+    print(f"{'batch':>8} {'compile s':>10} {'run s':>8} {'steps/s':>14} {'KiB/rollout':>12}")
+    for b in batches:
+        if b == "fit":
+            continue
+        b = -(-b // n_dev) * n_dev
+        r = bench_lipm(b, duration, args.dt, args.repeats, devs)
+        print(f"{b:>8} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} {r['steps_per_s']:>14,.0f} "
+              f"{r['bytes_per_rollout'] / 1024:>12.2f}", flush=True)
+
+
+def _all(args, batches, devs):
+    n_dev = len(devs)
+    duration = args.duration or 1.0
+    from capjax import sweep
+    plant = sweep.mjx_plant(args.robot)
+    n_steps = int(round(duration / plant.timestep))
+    c = bench_c_mujoco(args.robot, args.c_batch, n_steps, args.threads)
+    print(f"C MuJoCo bare physics ({args.robot}, mujoco.rollout, {c['threads']} threads, "
+          f"{args.c_batch} worlds x {n_steps} steps): {c['steps_per_s']:,.0f} steps/s", flush=True)
+    print(f"MJX ({args.robot}, {duration:g} s rollouts = {n_steps} physics steps of "
+          f"{plant.timestep * 1e3:g} ms; solver {_solver(plant)}); closed loop = controller + IK "
+          f"+ MJX; loop/C = closed loop / C MuJoCo all cores")
+    head = (f"{'batch':>8} {'bare steps/s':>14} {'compile s':>10} {'loop steps/s':>14} "
+            f"{'compile s':>10} {'loop/bare':>10} {'loop/C':>8} {'KiB/rollout':>12}")
+    print(head, flush=True)
+    last_mem = float("nan")
+    for b in batches:
+        if b == "fit":
+            fit, limit = _fit_batch(last_mem, devs, n_dev)
+            if fit is None:
+                print(f"{'fit':>8} (device memory unknown on {devs[0].platform}: skipped)")
+                continue
+            print(f"largest batch that fits: {fit} ({sweep_pct()} of {limit / 2**30:.1f} GiB "
+                  f"per device at {last_mem / 1024:.1f} KiB per rollout)", flush=True)
+            b = fit
+        b = -(-b // n_dev) * n_dev
+        try:
+            bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs)
+            loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs)
+        except Exception as e:  # noqa: BLE001
+            msg = str(e)
+            if "RESOURCE_EXHAUSTED" not in msg and "out of memory" not in msg.lower():
+                raise
+            print(f"{b:>8} out of device memory: {msg.splitlines()[0][:120]}", flush=True)
+            break
+        last_mem = loop["bytes_per_rollout"]
+        print(f"{b:>8} {bare['steps_per_s']:>14,.0f} {bare['compile_s']:>10.1f} "
+              f"{loop['steps_per_s']:>14,.0f} {loop['compile_s']:>10.1f} "
+              f"{loop['steps_per_s'] / bare['steps_per_s']:>10.2f} "
+              f"{loop['steps_per_s'] / c['steps_per_s']:>8.2f} {last_mem / 1024:>12.1f}",
+              flush=True)
+    _lipm_table(argparse.Namespace(**{**vars(args), "duration": 4.0}),
+                [b for b in batches if b != "fit"] or [1024], devs)
+    if args.sweep_cells > 0:
+        s = bench_sweep(args.robot, args.sweep_cells, args.sweep_duration, devs)
+        print(f"full-body sweep of {s['n_cells']:,} pushes x {args.sweep_duration:g} s "
+              f"({args.robot}): wall {s['wall_s']:.1f} s = plant setup {s['setup_s']:.1f} s + "
+              f"compile {s['compile_s']:.1f} s + run {s['run_s']:.1f} s "
+              f"({s['cells_per_s']:,.1f} cells/s); {s['note']}; fell {s['n_fell']}, "
+              f"diverged {s['n_diverged']}", flush=True)
+
+
+def sweep_pct():
+    from capjax import sweep
+    return f"{sweep.MEMORY_FRACTION:.0%}"
+
+
+def _solver(plant):
+    o = plant.robot.mj_model.opt
+    import mujoco
+    solver = {int(mujoco.mjtSolver.mjSOL_NEWTON): "newton", int(mujoco.mjtSolver.mjSOL_CG): "cg",
+              int(mujoco.mjtSolver.mjSOL_PGS): "pgs"}.get(int(o.solver), str(o.solver))
+    return f"{solver}, {o.iterations} iterations, {o.ls_iterations} line-search"
 
 
 def main(argv=None) -> None:
     from capjax import parallel
     parallel.use_all_cpu_cores()
-    ap = argparse.ArgumentParser(description="Closed-loop controller steps per second.")
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(ap)
     run(ap.parse_args(argv))
 

@@ -10,7 +10,8 @@ Examples::
     capjax tune studies/tune_stride.toml           # stride limits by gradient -> results/tune_stride
     capjax spec > my_study.toml                    # the default spec, to edit
     capjax spec --plant lipm > my_lipm_study.toml
-    capjax bench --batches 1024 4096
+    capjax bench                                   # every speed figure side by side
+    capjax bench --plant lipm --batches 4096 65536
 """
 
 from __future__ import annotations
@@ -142,9 +143,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", choices=PLANTS, default=None,
                    help="print the embedded default study of this plant (default: mjx)")
 
-    p = sub.add_parser("bench", help="closed-loop steps per second on this device",
-                       description="Closed-loop controller steps per second of batched "
-                       "LIPM rollouts (compile and run time per batch size).")
+    p = sub.add_parser("bench", help="steps per second on this device: bare MJX, closed "
+                       "loop, C MuJoCo, LIPM, a timed sweep",
+                       description=bench.__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     bench.add_arguments(p)
     return ap
 

@@ -191,6 +191,11 @@ DEFAULT_SPECS = {"mjx": "data/default.toml", "lipm": "data/default_lipm.toml"}
 #: Cells per compiled batch when none is given, per plant (MJX rollouts are ~10^3 times
 #: dearer than LIPM ones; 32 full-body rollouts keep both CPU cores busy).
 DEFAULT_CHUNKS = {"lipm": 1024, "mjx": 32}
+#: Largest chunk tried on an accelerator (GPU/TPU) when none is given; shrunk to fit the
+#: device memory (see :func:`choose_chunk`).
+ACCEL_CHUNKS = {"lipm": 262144, "mjx": 16384}
+#: Fraction of a device's memory a chunk may take.
+MEMORY_FRACTION = 0.75
 DEFAULT_CHUNK = DEFAULT_CHUNKS["lipm"]
 
 
@@ -651,6 +656,7 @@ class MjxSweepConfig:
     robot: str
     mjx: Any
     timestep: float
+    solver: Any = None  # capjax.robots.SolverSettings; None: the robot's defaults
 
     @property
     def dt(self) -> float:
@@ -680,9 +686,11 @@ def _robot_model(name: str):
     return _ROBOTS[name]
 
 
-def mjx_plant(name: str):
-    """The (cached) :class:`capjax.plants.mjx.MjxPlant` of robot ``name`` (float32)."""
-    if name not in _MJX_PLANTS:
+def mjx_plant(name: str, solver=None):
+    """The (cached) :class:`capjax.plants.mjx.MjxPlant` of robot ``name`` (float32), with
+    ``solver`` settings (default: :class:`capjax.robots.SolverSettings`)."""
+    key = name if solver is None else (name, solver)
+    if key not in _MJX_PLANTS:
         import contextlib
         import io
         import sys
@@ -695,8 +703,8 @@ def mjx_plant(name: str):
             with contextlib.redirect_stdout(io.StringIO()):
                 import mujoco.mjx  # noqa: F401
         with jax.enable_x64(False):
-            _MJX_PLANTS[name] = MjxPlant(name)
-    return _MJX_PLANTS[name]
+            _MJX_PLANTS[key] = MjxPlant(name, solver=solver)
+    return _MJX_PLANTS[key]
 
 
 def _mjx_setup(robot: str, table):
@@ -958,6 +966,46 @@ def effective_chunk(n_cells: int, chunk: int | None, n_dev: int, plant: str = "l
     return round_up(-(-n // n_chunks), n_dev)
 
 
+def device_memory(device) -> int | None:
+    """Bytes of memory JAX may use on ``device`` (None where unknown, e.g. on a CPU)."""
+    try:
+        stats = device.memory_stats()
+    except Exception:  # noqa: BLE001 - backends without memory stats
+        return None
+    return int(stats["bytes_limit"]) if stats and "bytes_limit" in stats else None
+
+
+def choose_chunk(config, n_cells: int, devices=None, *, max_chunk: int | None = None,
+                 memory_limit: int | None = None, fraction: float = MEMORY_FRACTION):
+    """Chunk size for a sweep with no ``--chunk``: ``(chunk, note)``.
+
+    On a CPU (unless ``max_chunk`` or ``memory_limit`` is given): :func:`effective_chunk`'s
+    default (1024 LIPM, 32 MJX: a bigger batch is no faster there). On an accelerator: all
+    cells up to ``max_chunk`` (default :data:`ACCEL_CHUNKS`), compiled and measured
+    (``memory_analysis`` of the sharded program, per device); if that takes more than
+    ``fraction`` of ``memory_limit`` (default: the device's memory), the chunk is scaled
+    down to fit and compiled again. The compiled executable is cached, so the sweep reuses
+    it. ``note`` says what was chosen and why.
+    """
+    devs = _devices(devices)
+    plant, n_dev = plant_of(config), len(devs)
+    if devs[0].platform == "cpu" and max_chunk is None and memory_limit is None:
+        c = effective_chunk(n_cells, None, n_dev, plant)
+        return c, f"chunk {c} cells (CPU default for the {plant} plant)"
+    limit = memory_limit if memory_limit is not None else device_memory(devs[0])
+    c = effective_chunk(n_cells, max_chunk or ACCEL_CHUNKS[plant], n_dev, plant)
+    for _ in range(8):
+        need = Runner(config, c, devs).device_bytes
+        if limit is None or need is None or need <= fraction * limit or c <= n_dev:
+            break
+        c = effective_chunk(n_cells, max(n_dev, int(0.95 * c * fraction * limit / need)), n_dev,
+                            plant)
+    if need is None or limit is None:
+        return c, f"chunk {c} cells (device memory unknown)"
+    return c, (f"chunk {c} cells: {need / 2**20:.1f} MiB per device of {limit / 2**20:.0f} MiB "
+               f"({need / (c // n_dev) / 1024:.1f} KiB per rollout; limit {fraction:.0%})")
+
+
 def _rollouts(params, gait, pushes, config):
     import jax
     from capjax.plants.lipm import simulate_batch
@@ -971,7 +1019,7 @@ def _batch_fn(config):
     import jax
     if not isinstance(config, MjxSweepConfig):
         return lambda p, g, q: _rollouts(p, g, q, config)
-    roll = mjx_plant(config.robot).rollout_fn(config.mjx)
+    roll = mjx_plant(config.robot, config.solver).rollout_fn(config.mjx)
 
     def fn(p, g, q):
         axes = jax.tree_util.tree_map(lambda _: 0, p)
@@ -1031,6 +1079,19 @@ class Runner:
                 self.compile_time = time.perf_counter() - t0
         self.compiled = _COMPILED[key]
 
+    @property
+    def device_bytes(self) -> int | None:
+        """Memory per device of one chunk (arguments, outputs and temporaries of the
+        compiled sharded program; None where the backend does not say)."""
+        try:
+            m = self.compiled.memory_analysis()
+        except Exception:  # noqa: BLE001
+            return None
+        if m is None:
+            return None
+        return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+                   - m.alias_size_in_bytes)
+
     def _put(self, params, gait, pushes):
         import jax
         from capjax import parallel
@@ -1079,8 +1140,9 @@ def _atomic_write(path: Path, write: Callable[[Any], None], mode="wb") -> None:
 
 
 def _check_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int,
-                   n_cells: int) -> int:
-    """Create or re-open ``out``; returns the chunk size to use (stored one on resume)."""
+                   n_cells: int, auto: Callable[[], int] | None = None) -> int:
+    """Create or re-open ``out``; returns the chunk size to use (stored one on resume;
+    ``auto()`` for a new sweep with no ``chunk``)."""
     out.mkdir(parents=True, exist_ok=True)
     spec_path, manifest = out / "spec.toml", out / "sweep.json"
     if spec_path.exists():
@@ -1106,7 +1168,8 @@ def _check_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int,
             raise ConfigError(f"{out} was started with chunk size {stored}, not a multiple of "
                               f"the {n_dev} devices now in use: pass --devices accordingly")
         return stored
-    c = effective_chunk(n_cells, chunk, n_dev, spec.plant)
+    c = auto() if chunk is None and auto is not None else effective_chunk(n_cells, chunk, n_dev,
+                                                                         spec.plant)
     _atomic_write(spec_path, lambda f: f.write(spec.to_toml()), "w")
     _atomic_write(manifest, lambda f: f.write(json.dumps(
         {"chunk": c, "n_cells": n_cells, "format": 1}, indent=1)), "w")
@@ -1156,13 +1219,22 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     n = grid.n_cells
     fields = tuple(record_fields(spec.plant))
     out = None if out is None else Path(out)
+    notes = []
+
+    def auto():
+        c, note = choose_chunk(spec.config, n, devs)
+        notes.append(note)
+        return c
+
     if out is not None:
-        chunk = _check_out_dir(out, spec, chunk, len(devs), n)
+        chunk = _check_out_dir(out, spec, chunk, len(devs), n, auto)
         (out / "chunks").mkdir(exist_ok=True)
         for t in (out / "chunks").glob("*.tmp-*"):
             t.unlink()
     else:
-        chunk = effective_chunk(n, chunk, len(devs), spec.plant)
+        chunk = auto() if chunk is None else effective_chunk(n, chunk, len(devs), spec.plant)
+    if progress and notes:
+        print(notes[0], flush=True)
     n_chunks = -(-n // chunk)
     store: dict[str, np.ndarray] = {}
     done = np.zeros(n, bool)
@@ -1265,6 +1337,10 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     if exact_chunk and chunk is not None:
         from capjax.parallel import round_up
         chunk = round_up(int(chunk), len(devs))
+    elif chunk is None:
+        chunk, note = choose_chunk(spec.config, n, devs)
+        if progress:
+            print(f"boundary: {note}", flush=True)
     else:
         chunk = effective_chunk(n, chunk, len(devs), spec.plant)
     t0 = time.perf_counter()

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# The GPU figures of the closing notes, in two parts that each fit one 10-minute device call:
-#   bash studies/gpu_figures.sh 1   # LIPM steps/s, C MuJoCo all cores, bare MJX vs closed loop
-#   bash studies/gpu_figures.sh 2   # the 10,000-push full-body sweep and the default sweep
+# The GPU figures of the closing notes, in parts that each fit one 10-minute device call:
+#   bash studies/gpu_figures.sh 1   # capjax bench side by side (bare MJX, closed loop, C MuJoCo
+#                                   # on all cores, LIPM, largest batch, 10,000-push sweep)
+#   bash studies/gpu_figures.sh 2   # speed levers + accuracy (studies/bench_levers.py)
+#   bash studies/gpu_figures.sh 3   # more levers
 # Logs go to $OUT (or ./gpu_out). Needs the wheels of the device README in .whl/.
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -15,19 +17,19 @@ export PYTHONPATH=/tmp/site:.
 log() { echo "== $(date +%T) $*" | tee -a "$OUT/log.txt"; }
 run() { local t=$1; shift; log "$*"; timeout "$t" "$@" 2>&1 | tee -a "$OUT/log.txt"; }
 case "${1:-1}" in
-1)
+1)  # issue 5's side-by-side table + 10k sweep, then the LIPM at GPU batch sizes (issue 2)
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
-  python3 -c "import jax, mujoco, mujoco.mjx as m; print(jax.__version__, jax.devices(), mujoco.__version__)" 2>&1 | tee -a "$OUT/log.txt"
-  run 150 python3 -m capjax.bench --plant lipm --batches 4096 65536 262144 1048576 --repeats 2
-  run 60 python3 -m capjax.bench --plant c-mujoco --batches 4096 --steps 500
-  run 330 python3 studies/bench_mjx.py --batches 1024 4096 --duration 1.0 --repeats 2
+  run 430 python3 studies/bench_mjx.py --batches 4096 16384 fit --duration 1.0 --sweep-cells 10000
+  run 140 python3 -m capjax.bench --plant lipm --batches 65536 262144 1048576 --repeats 2
   ;;
-2)
-  run 330 python3 -m capjax.cli sweep studies/sweep_10k_mjx.toml --chunk 10000 --no-boundary \
-      --no-progress --out /tmp/r10k
-  cp /tmp/r10k/sweep.json "$OUT/sweep10k.json" 2>/dev/null
-  run 200 python3 -m capjax.cli sweep --no-progress --out /tmp/rdef
-  cp /tmp/rdef/region.png "$OUT/region_default_gpu.png" 2>/dev/null
+2)  # speed levers with their accuracy checks; then the batch-1024 row
+  run 470 python3 studies/bench_levers.py --directions 32 --impulses 32 --duration 4.0 \
+      --variants reference baseline iter1 ik1 decim2 unroll2 --out "$OUT/levers"
+  run 110 python3 studies/bench_mjx.py --batches 1024 --duration 1.0 --sweep-cells 0
+  ;;
+3)  # the remaining levers
+  run 500 python3 studies/bench_levers.py --directions 32 --impulses 32 --duration 4.0 \
+      --variants reference iter2 ls4 cg dt3ms --out "$OUT/levers"
   ;;
 esac
 log done

@@ -304,3 +304,23 @@ def test_strategy_and_outcome_codes():
         "diverged": ("c", [False, False, False, False, False, True])})
     np.testing.assert_array_equal(results.strategy_used(ds, dt=0.005).values, [0, 1, 2, 0, 4, -1])
     np.testing.assert_array_equal(results.outcome(ds).values, [0, 0, 0, 0, 2, -1])
+
+
+def test_choose_chunk_fits_the_memory_limit():
+    """The accelerator path of the chunk choice, on the CPU with a small memory limit: the
+    chunk shrinks until its compiled program (measured) takes at most 75 % of the limit."""
+    spec = sweep.load_spec(tiny_raw())
+    config = spec.config
+    import jax
+    n_dev = len(jax.devices())
+    full = sweep.Runner(config, 64, None).device_bytes
+    assert full and full > 0
+    c, note = sweep.choose_chunk(config, 64, None, max_chunk=64, memory_limit=10 ** 12)
+    assert c == 64 and "KiB per rollout" in note
+    limit = int(full / 2 / sweep.MEMORY_FRACTION)
+    c, note = sweep.choose_chunk(config, 64, None, max_chunk=64, memory_limit=limit)
+    assert c < 64 and c % n_dev == 0
+    assert sweep.Runner(config, c, None).device_bytes <= sweep.MEMORY_FRACTION * limit
+    assert f"chunk {c} cells" in note
+    c_cpu, note = sweep.choose_chunk(config, 64, None)
+    assert c_cpu == sweep.effective_chunk(64, None, n_dev, "lipm") and "CPU default" in note

@@ -51,6 +51,8 @@ class MjxConfig:
     low-passed with time constant ``zmp_filter`` (s) and bounded by
     ``zmp_feedback_limit`` (m), so a ZMP that the multibody
     robot realises off the command (swing-leg inertia, servo lag) is compensated.
+    scan_unroll: control ticks unrolled per iteration of the rollout's ``lax.scan`` (a
+    speed setting only: results are the same).
     """
 
     duration: float = 4.0
@@ -69,6 +71,7 @@ class MjxConfig:
     zmp_feedback: float = 1.0
     zmp_filter: float = 0.05
     zmp_feedback_limit: float = 0.08
+    scan_unroll: int = 1
     record_trajectory: bool = False
 
     def __post_init__(self):
@@ -76,6 +79,8 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.decimation = {self.decimation} must be >= 1")
         if not self.duration > 0:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
+        if self.scan_unroll < 1:
+            raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
 
 
 def controller_params_for(robot, **overrides) -> prm.ControllerParams:
@@ -350,7 +355,8 @@ class MjxPlant:
                                t_lift=cmd.t_lift, time_shift=cmd.time_shift)
                 return (ls1, gs_next, rec1), out
 
-            (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks)
+            (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,
+                                              unroll=config.scan_unroll)
             rec = rec.replace(
                 lead_time=jnp.where(rec.fell & rec.detected, rec.t_fall - rec.t_detect, jnp.nan),
                 detect_to_touch=jnp.where(rec.detected, rec.t_touch - rec.t_detect, jnp.nan),
