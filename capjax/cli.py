@@ -1,4 +1,4 @@
-"""Command line: ``capjax sweep | boundary | tune | plot | spec | bench``.
+"""Command line: ``capjax sweep | boundary | tune | render | plot | spec | bench``.
 
 Examples::
 
@@ -8,6 +8,8 @@ Examples::
     capjax boundary studies/ablation.toml --tol 0.25
     capjax plot results/default/results.nc --out figs
     capjax tune studies/tune_stride.toml           # stride limits by gradient -> results/tune_stride
+    capjax render --impulse 25 --direction 90 --out push.gif   # watch one full-body rollout
+    capjax render results/default/results.nc --cell direction=90 impulse=20
     capjax spec > my_study.toml                    # the default spec, to edit
     capjax spec --plant lipm > my_lipm_study.toml
     capjax bench                                   # every speed figure side by side
@@ -124,6 +126,37 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shard the training batch over the first N devices (default: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
+
+    p = sub.add_parser("render", help="video (GIF/MP4) of one rollout or sweep cell",
+                       description="Run one rollout with its trajectory recorded and write a "
+                       "video: the robot (MuJoCo's renderer if an OpenGL context can be made "
+                       "headless -- MUJOCO_GL=egl or osmesa -- else matplotlib views), the push "
+                       "as an arrow, the capture point, ZMP, CMP, planned and modified "
+                       "footsteps, and a caption with the time and the strategy in use.",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results", nargs="?", type=Path, default=None, metavar="RESULTS.nc",
+                   help="render a cell of this sweep result (with --cell); default: the push "
+                        "given by the options below")
+    p.add_argument("--cell", nargs="+", default=[], metavar="DIM=VALUE",
+                   help="the cell: one DIM=VALUE (nearest coordinate) or DIM=#INDEX per "
+                        "dimension of RESULTS")
+    p.add_argument("--plant", choices=PLANTS, default="mjx")
+    p.add_argument("--robot", default="chidori")
+    p.add_argument("--impulse", type=float, default=20.0, help="N s (default 20)")
+    p.add_argument("--direction", type=float, default=0.0, help="deg, 0 forward, 90 left")
+    p.add_argument("--phase", type=float, default=0.5, help="of the single support (0-1)")
+    p.add_argument("--support", choices=["right", "left"], default="right")
+    p.add_argument("--push-duration", type=float, default=0.1, help="s")
+    p.add_argument("--height", type=float, default=1.0, help="push height above the soles (m)")
+    p.add_argument("--duration", type=float, default=4.0, help="rollout length (s)")
+    p.add_argument("--out", type=Path, default=Path("rollout.gif"), help="video path (.gif/.mp4)")
+    p.add_argument("--fps", type=int, default=25)
+    p.add_argument("--max-frames", type=int, default=None, metavar="N")
+    p.add_argument("--size", default="480x400", metavar="WxH", help="3-D view size in pixels")
+    p.add_argument("--fall-mode", action="store_true",
+                   help="act on a detected fall (stop walking, bend the knees); default: "
+                        "detection recorded only, as in the default study")
+    p.add_argument("--no-gl", action="store_true", help="matplotlib views only (no OpenGL)")
 
     p = sub.add_parser("plot", help="figures of a results.nc (and boundary.nc beside it)",
                        description="Make every figure RESULTS supports (PNG and PDF). A "
@@ -368,6 +401,55 @@ def cmd_tune(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    from capjax import render, sweep
+    from capjax.errors import ConfigError
+    if args.results is not None:
+        sel = {}
+        for c in args.cell:
+            if "=" not in c:
+                raise ConfigError(f"--cell {c!r}: write DIM=VALUE")
+            k, v = c.split("=", 1)
+            sel[k] = v
+        spec, params, push = render.cell_inputs(args.results, sel)
+        plant, robot, gait = spec.plant, spec.robot, spec.gait
+        duration = spec.config.duration
+    else:
+        if args.cell:
+            raise ConfigError("--cell needs a RESULTS.nc")
+        raw = {"name": "render", "robot": args.robot, "plant": args.plant,
+               "simulation": {"duration": args.duration},
+               "push": {"duration": args.push_duration, "height": args.height,
+                        "direction": args.direction, "phase": args.phase,
+                        "support": args.support, "step": 0},
+               "axes": {"impulse": {"values": [args.impulse]}}}
+        raw["params"] = {"strategies": {"fall_mode": 1.0 if args.fall_mode else 0.0}}
+        spec = sweep.load_spec(raw)
+        grid = spec.grid()
+        grid.validate()
+        import jax
+        p, q = grid.inputs(np.array([0]))
+        one = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], t)
+        params, push, plant, robot, gait = one(p), one(q), spec.plant, spec.robot, spec.gait
+        duration = spec.config.duration
+    try:
+        w, h = (int(x) for x in args.size.lower().split("x"))
+    except ValueError:
+        raise ConfigError(f"--size {args.size!r}: write WIDTHxHEIGHT, e.g. 480x400") from None
+    print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
+          f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
+          f"{float(push.onset):.2f} s", flush=True)
+    traj = render.trajectory(plant, robot, params, gait, push, duration)
+    rec = traj["record"]
+    out = render.render_video(traj, args.out, robot=robot if plant == "mjx" else None,
+                              fps=args.fps, max_frames=args.max_frames, width=w, height=h,
+                              gl=False if args.no_gl else None)
+    print(f"outcome: {'fell' if rec['fell'] else 'recovered'}"
+          f"{', fall detected at %.2f s' % rec['t_detect'] if rec['detected'] else ''}")
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_plot(args) -> int:
     from capjax import plot, results
     ds = results.load_results(args.results)
@@ -409,7 +491,8 @@ def main(argv=None) -> int:
             from capjax import bench
             bench.run(args)
             return 0
-        return {"sweep": cmd_sweep, "boundary": cmd_boundary, "tune": cmd_tune, "plot": cmd_plot,
+        return {"sweep": cmd_sweep, "boundary": cmd_boundary, "tune": cmd_tune, "render": cmd_render,
+                "plot": cmd_plot,
                 "spec": cmd_spec}[args.command](args)
     except SweepInterrupted as e:
         print(f"capjax: {e}", file=sys.stderr)

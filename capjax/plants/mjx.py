@@ -347,7 +347,8 @@ class MjxPlant:
                 out = None
                 if config.record_trajectory:
                     out = dict(time=time, com=e.com, com_ref=com_ref, cp=e.cp, zmp=cmd.zmp,
-                               zmp_meas=e.zmp, cmp=cmd.cmp, dcmp=cmd.dcmp, target=cmd.target,
+                               zmp_meas=e.zmp, zmp_raw=cmd.zmp_raw, cmp=cmd.cmp, dcmp=cmd.dcmp,
+                               target=cmd.target, nominal=cmd.nominal, push_force=f_xy,
                                sole_pos=e.sole_pos, sole_force=e.sole_force, support=gs.support,
                                in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
                                margin=cmd.margin, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
