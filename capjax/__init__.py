@@ -3,6 +3,14 @@
 A JAX implementation of Kojio et al., "Unified Balance Control for Biped Robots Including
 Modification of Footsteps with Angular Momentum and Falling Detection Based on
 Capturability" (IROS 2019), for push-recovery parameter studies.
+
+The flat API: the controller (:func:`controller_step` and its parameter pytrees), the
+LIPM plant (:func:`simulate`, :func:`simulate_batch`), the full-body plant
+(:class:`MjxPlant`, :class:`MjxConfig`, :func:`load_robot`), sweeps (:func:`load_spec`,
+:func:`run_sweep`, :func:`run_boundary`), tuning (:func:`load_tune_spec`,
+:func:`run_tune`) and results (:func:`load_results`, :func:`aggregate`). The modules named
+after the paper's sections (``lipm``, ``footguided``, ``stepping``, ``momentum``,
+``falling``) hold the equations.
 """
 
 from capjax import falling, footguided, gait, lipm, momentum, stepping
@@ -12,13 +20,36 @@ from capjax.gait import GaitState
 from capjax.lipm import capture_point, omega
 from capjax.params import ControllerParams, GaitParams, Push, SoleGeometry, Strategies, StrideLimits
 from capjax.plants.lipm import LipmConfig, Record, batch_axes, simulate, simulate_batch
+from capjax.sweep import load_spec, run_boundary, run_sweep
+from capjax.tune import load_tune_spec, run_tune
 
 __version__ = "0.1.0"
 
+# heavy imports (MuJoCo/MJX, xarray) on first use
+_LAZY = {"MjxPlant": ("capjax.plants.mjx", "MjxPlant"),
+         "MjxConfig": ("capjax.plants.mjx", "MjxConfig"),
+         "MjxRecord": ("capjax.plants.mjx", "MjxRecord"),
+         "load_robot": ("capjax.robots", "load_robot"),
+         "SolverSettings": ("capjax.robots", "SolverSettings"),
+         "load_results": ("capjax.results", "load_results"),
+         "save_results": ("capjax.results", "save_results"),
+         "aggregate": ("capjax.results", "aggregate")}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+        mod, attr = _LAZY[name]
+        return getattr(importlib.import_module(mod), attr)
+    raise AttributeError(f"module 'capjax' has no attribute {name!r}")
+
+
 __all__ = [
     "CapjaxError", "Command", "ConfigError", "ControllerParams", "GaitParams", "GaitState",
-    "LipmConfig", "Observation", "Push", "Record", "RobotModelError", "SoleGeometry",
-    "Strategies", "StrideLimits", "batch_axes", "capture_point", "controller_step",
-    "falling", "footguided", "gait", "lipm", "momentum", "omega", "simulate",
+    "LipmConfig", "MjxConfig", "MjxPlant", "MjxRecord", "Observation", "Push", "Record",
+    "RobotModelError", "SoleGeometry", "SolverSettings", "Strategies", "StrideLimits",
+    "aggregate", "batch_axes", "capture_point", "controller_step", "falling", "footguided",
+    "gait", "lipm", "load_results", "load_robot", "load_spec", "load_tune_spec", "momentum",
+    "omega", "run_boundary", "run_sweep", "run_tune", "save_results", "simulate",
     "simulate_batch", "stepping",
 ]

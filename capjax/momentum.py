@@ -32,7 +32,7 @@ def limit_cmp_offset(dcmp_cmd, theta, theta_dot, params, dt, gravity=GRAVITY):
 
     dcmp_cmd: requested offset (m); zero means "return to the reference posture".
     theta, theta_dot: posture (rad, rad/s) in the CMP's sense (theta_ddot = M g dcmp / J).
-    saturated: the posture limit is binding (braking) or |theta| is within
+    saturated: the posture limit is binding (braking) or abs(theta) is within
     ``fall_arm_ratio`` of ``theta_lim``: the strategy cannot give more.
     """
     inertia = jnp.asarray(params.am_inertia)

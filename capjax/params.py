@@ -130,9 +130,9 @@ class ControllerParams:
     once the remaining time to touchdown is below T^mgn (s). t_max: longest step time (s).
     theta_lim: root-posture limit (rad) that bounds the angular-momentum strategy.
     am_inertia: (x, y) rotational inertia about the COG (kg m^2) that a CMP shift along x
-    (pitch) resp. y (roll) spins up. cmp_limit: largest CMP offset |tau|/(M g) (m).
+    (pitch) resp. y (roll) spins up. cmp_limit: largest CMP offset abs(tau) / (M g) (m).
     am_return: natural frequency (rad/s) of the return to the reference posture.
-    fall_arm_ratio: detection is armed once |theta| reaches this fraction of theta_lim.
+    fall_arm_ratio: detection is armed once abs(theta) reaches this fraction of theta_lim.
     """
 
     mass: float = 67.0

@@ -85,7 +85,7 @@ class Record:
     in single support (in double support Eq. 17 grows without bound as T_d nears).
     step_shift: max distance (m) of a landing target from its plan.
     time_shortened / time_extended: max shortening / extension of a step's lift-off (s, >= 0).
-    cmp_offset: max |dcmp| (m); theta_max: max |theta| (rad).
+    cmp_offset: max norm of dcmp (m); theta_max: max abs(theta) (rad).
     n_steps: lift-offs. diverged: a non-finite state appeared (the rollout is invalid).
     """
 
@@ -119,7 +119,7 @@ def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_
     """The per-tick reductions of :class:`Record`'s fields (shared with the full-body plant).
 
     live: records still update (no fall, no divergence yet). fell_now / diverged_now: the
-    events of this tick. time: s. theta_abs: (2,) |posture| (rad). steps: lift-offs.
+    events of this tick. time: s. theta_abs: (2,) abs(posture) (rad). steps: lift-offs.
     """
     detect_now = live & cmd.detected & ~rec.detected
 

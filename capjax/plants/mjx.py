@@ -106,7 +106,7 @@ class MjxRecord(Record):
     touched the floor (s, NaN if never), detect_to_touch (t_touch - t_detect, s),
     zmp_error: RMS distance between measured and generated ZMP over single support (m),
     slip: max horizontal drift of a support sole while it supports (m),
-    forward_distance: final COG x (m), fall_posture_error: max |joint - fall posture| at
+    forward_distance: final COG x (m), fall_posture_error: max abs(joint - fall posture) at
     the end (rad)."""
 
     t_touch: jax.Array
