@@ -60,6 +60,18 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="shard each batch over the first N devices (default: all; on a CPU "
                         "one host device per core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    _add_host_options(p)
+
+
+def _add_host_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("several hosts (jax.distributed; run the same command on each)")
+    g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="address of process 0 (or 'auto' on SLURM/Open MPI); env "
+                        "CAPJAX_COORDINATOR")
+    g.add_argument("--num-processes", type=int, default=None, metavar="N",
+                   help="number of hosts (processes); env CAPJAX_NUM_PROCESSES")
+    g.add_argument("--process-id", type=int, default=None, metavar="I",
+                   help="this host's index, 0..N-1 (0 writes the files); env CAPJAX_PROCESS_ID")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -126,6 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="shard the training batch over the first N devices (default: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
+    _add_host_options(p)
 
     p = sub.add_parser("render", help="video (GIF/MP4) of one rollout or sweep cell",
                        description="Run one rollout with its trajectory recorded and write a "
@@ -286,47 +299,57 @@ def _reuse_sweep_chunk(args, spec, sweep_chunk: int) -> bool:
 def cmd_sweep(args) -> int:
     import time
 
-    from capjax import plot, results, sweep
+    from capjax import parallel, plot, results, sweep
     t0 = time.perf_counter()
     spec = _load(args.spec, args.plant)
     out = _out_dir(args, spec)
-    progress = not args.no_progress
+    writer = parallel.is_writer()  # several hosts: process 0 writes and reports
+    multi = parallel.process_count() > 1
+    say = print if writer else (lambda *a, **k: None)
+    progress = not args.no_progress and writer
     ds = bd = None
     written = []
-    _plant_note(spec)
+    if writer:
+        _plant_note(spec)
     if spec.axes:
         n = spec.grid().n_cells
-        print(f"sweep {spec.name!r} ({spec.plant} plant, {spec.robot}): {n} cells "
-              f"({' x '.join(map(str, spec.grid().shape))} over {', '.join(spec.grid().dims)}"
-              f"), {spec.config.duration:g} s rollouts at dt {spec.config.dt:g} s -> {out}",
-              flush=True)
-        ds = sweep.run_sweep(spec, out, chunk=_shared_chunk(args, spec),
+        say(f"sweep {spec.name!r} ({spec.plant} plant, {spec.robot}): {n} cells "
+            f"({' x '.join(map(str, spec.grid().shape))} over {', '.join(spec.grid().dims)}"
+            f"), {spec.config.duration:g} s rollouts at dt {spec.config.dt:g} s -> {out}"
+            + (f" on {parallel.process_count()} hosts" if multi else ""), flush=True)
+        ds = sweep.run_sweep(spec, out, chunk=args.chunk if multi else _shared_chunk(args, spec),
                              devices=args.devices, max_chunks=args.max_chunks,
                              progress=progress)
-        written.append(results.save_results(ds, out / "results.nc"))
-        print(_timing_line("sweep", ds), flush=True)
-        nd = ds.attrs["n_diverged"]
-        if nd:
-            print(f"warning: {nd} rollout(s) diverged (marked, excluded from aggregates)")
-    else:
+        if writer:
+            written.append(results.save_results(ds, out / "results.nc"))
+            say(_timing_line("sweep", ds), flush=True)
+            nd = ds.attrs["n_diverged"]
+            if nd:
+                say(f"warning: {nd} rollout(s) diverged (marked, excluded from aggregates)")
+    elif writer:
         out.mkdir(parents=True, exist_ok=True)
         (out / "spec.toml").write_text(spec.to_toml())
     if spec.boundary is not None and not args.no_boundary:
         bpath = out / "boundary.nc"
-        if _same_spec(bpath, spec):
-            bd = results.load_results(bpath)
-            print(f"boundary: {bpath} is up to date")
+        fresh = bool(parallel.broadcast(np.asarray(writer and _same_spec(bpath, spec))))
+        if fresh:
+            if writer:
+                bd = results.load_results(bpath)
+            say(f"boundary: {bpath} is up to date")
         else:
             n = spec.boundary_grid().n_cells
-            print(f"boundary: bisecting {spec.boundary.over} in [{spec.boundary.low:g}, "
-                  f"{spec.boundary.high:g}] {spec.boundary.units} to {spec.boundary.tol:g} for "
-                  f"{n} cells ({spec.boundary.n_iter + 2} batched iterations)", flush=True)
-            reuse = ds is not None and _reuse_sweep_chunk(args, spec, ds.attrs["chunk"])
+            say(f"boundary: bisecting {spec.boundary.over} in [{spec.boundary.low:g}, "
+                f"{spec.boundary.high:g}] {spec.boundary.units} to {spec.boundary.tol:g} for "
+                f"{n} cells ({spec.boundary.n_iter + 2} batched iterations)", flush=True)
+            reuse = not multi and ds is not None and _reuse_sweep_chunk(args, spec, ds.attrs["chunk"])
             bd = sweep.run_boundary(spec, chunk=ds.attrs["chunk"] if reuse else args.chunk,
                                     devices=args.devices, progress=progress,
                                     exact_chunk=reuse)
-            written.append(results.save_results(bd, bpath))
-            print(_timing_line("boundary", bd), flush=True)
+            if writer:
+                written.append(results.save_results(bd, bpath))
+            say(_timing_line("boundary", bd), flush=True)
+    if not writer:
+        return 0
     if not args.no_plots:
         written += plot.plot_all(ds, out, boundary=bd)
     src = bd if bd is not None else ds
@@ -484,6 +507,10 @@ def main(argv=None) -> int:
     from capjax import parallel
     parallel.use_all_cpu_cores()  # before JAX starts its backends
     args = build_parser().parse_args(argv)
+    if getattr(args, "coordinator", None) or "CAPJAX_COORDINATOR" in __import__("os").environ:
+        parallel.initialize_distributed(getattr(args, "coordinator", None),
+                                        getattr(args, "num_processes", None),
+                                        getattr(args, "process_id", None))
     from capjax.errors import CapjaxError
     from capjax.sweep import SweepInterrupted
     try:

@@ -46,3 +46,59 @@ def shard_batch(tree, mesh: Mesh):
 
 def round_up(n: int, multiple: int) -> int:
     return -(-n // multiple) * multiple
+
+
+# ---- several hosts (jax.distributed) ----------------------------------------------------------
+
+def initialize_distributed(coordinator: str | None = None, num_processes: int | None = None,
+                           process_id: int | None = None) -> bool:
+    """Join a multi-host run: every host runs the same command, with the same spec and
+    output directory, and ``jax.devices()`` then lists the devices of all hosts, so a
+    chunk is sharded over all of them (SPMD). Arguments default to the environment
+    (``CAPJAX_COORDINATOR`` = ``host:port`` of process 0, ``CAPJAX_NUM_PROCESSES``,
+    ``CAPJAX_PROCESS_ID``); ``coordinator="auto"`` lets JAX detect a cluster (SLURM, Open
+    MPI, Cloud TPU). Returns False (single host) when no coordinator is given. Must run
+    before JAX starts its backends. On CPU hosts the collectives go through Gloo."""
+    import jax
+    coordinator = coordinator or os.environ.get("CAPJAX_COORDINATOR")
+    if not coordinator:
+        return False
+    if num_processes is None and "CAPJAX_NUM_PROCESSES" in os.environ:
+        num_processes = int(os.environ["CAPJAX_NUM_PROCESSES"])
+    if process_id is None and "CAPJAX_PROCESS_ID" in os.environ:
+        process_id = int(os.environ["CAPJAX_PROCESS_ID"])
+    try:
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    except Exception:  # noqa: BLE001 - option absent in this jax: CPU collectives as they are
+        pass
+    if coordinator == "auto":
+        jax.distributed.initialize()
+    else:
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                                   process_id=process_id)
+    return True
+
+
+def process_count() -> int:
+    return jax.process_count()
+
+
+def is_writer() -> bool:
+    """True on the process that writes files (process 0; the only one on a single host)."""
+    return jax.process_index() == 0
+
+
+def gather(tree):
+    """Host NumPy copy of a (batch-sharded) result, from every host's devices."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        return multihost_utils.process_allgather(tree, tiled=True)
+    return jax.device_get(tree)
+
+
+def broadcast(x):
+    """Process 0's value of ``x`` (a NumPy array or pytree) on every process."""
+    if jax.process_count() > 1:
+        from jax.experimental import multihost_utils
+        return multihost_utils.broadcast_one_to_all(x)
+    return x

@@ -73,6 +73,24 @@ finished chunk is written at once to ``<out>/chunks/chunk_NNNNN.npz`` (atomic re
 Running again with the same out dir and spec resumes where it stopped. Host I/O stays
 outside jitted code. An MJX compilation costs about a minute on a 2-core CPU, so keep one
 chunk size per study (the CLI runs the bisection on the sweep's executable).
+
+Chunk size: ``--chunk``, else on a CPU 1024 LIPM / 32 MJX cells, and on an accelerator
+every cell up to 262,144 LIPM / 16,384 MJX, shrunk until the compiled program takes at
+most 75 % of the device memory (:func:`choose_chunk`, which says what it chose).
+
+Devices and hosts: a chunk is sharded over every visible device (``devices`` restricts).
+Several hosts run the same command with ``--coordinator host0:port --num-processes N
+--process-id i`` (or ``CAPJAX_COORDINATOR``/``CAPJAX_NUM_PROCESSES``/``CAPJAX_PROCESS_ID``;
+``--coordinator auto`` on SLURM/Open MPI): :func:`capjax.parallel.initialize_distributed`
+joins them with ``jax.distributed``, ``jax.devices()`` spans every host and each chunk is
+sharded over all of them (SPMD: every process runs every chunk, each on its own devices).
+Process 0 alone reads and writes ``out`` (spec, manifest, chunk files, results, figures)
+and broadcasts which chunks are finished, so only its disk needs the directory. Hosts
+that come and go: stop the job (a finished chunk is never lost; an unfinished one is run
+again) and start it with the new set of hosts, the same spec and ``out``: it resumes from
+process 0's chunks at the stored chunk size (padded to a multiple of the new device
+count). Results equal the single-device run's outcomes; continuous records agree to float
+rounding (in float32 a push on the recoverable boundary can flip; see tests/test_devices.py).
 """
 
 from __future__ import annotations
@@ -1117,8 +1135,9 @@ class Runner:
         as NumPy arrays (padding cut)."""
         import jax
         n, rec = handle
+        from capjax import parallel
         with _precision(self.config):
-            host = jax.device_get(rec)
+            host = parallel.gather(rec)
         return {k: np.asarray(getattr(host, k))[:n] for k in self.fields}
 
 
@@ -1164,10 +1183,7 @@ def _check_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int,
         if chunk is not None and effective_chunk(n_cells, chunk, n_dev, spec.plant) != stored:
             raise ConfigError(f"{out} was started with chunk size {stored}: resume with "
                               f"--chunk {stored} (or omit --chunk), or use another --out")
-        if stored % n_dev:
-            raise ConfigError(f"{out} was started with chunk size {stored}, not a multiple of "
-                              f"the {n_dev} devices now in use: pass --devices accordingly")
-        return stored
+        return stored  # (if the device count does not divide it, the Runner pads)
     c = auto() if chunk is None and auto is not None else effective_chunk(n_cells, chunk, n_dev,
                                                                          spec.plant)
     _atomic_write(spec_path, lambda f: f.write(spec.to_toml()), "w")
@@ -1205,13 +1221,19 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         on_chunk: called as ``on_chunk(k, cells)`` after chunk ``k`` is on disk.
         progress: show a tqdm bar (cells done, cells/s, time left) on stderr.
 
+    Several hosts (after :func:`capjax.parallel.initialize_distributed`): every process
+    calls this with the same spec and ``out``; each chunk is sharded over the devices of
+    all hosts; process 0 decides which chunks are finished (its ``out``), writes every file
+    and returns the Dataset; the other processes return None.
+
     The Dataset's attributes hold ``setup_time_s`` (building the MJX plant),
     ``compile_time_s`` and ``run_time_s`` (this call) and ``cells_per_s``; diverged rollouts are kept (``diverged``) and left out of
     :func:`capjax.results.aggregate`.
     """
     from tqdm.auto import tqdm
 
-    from capjax import results
+    from capjax import parallel, results
+    from capjax.parallel import round_up
     if not spec.axes:
         raise ConfigError(f"spec {spec.name!r} has no [axes]: nothing to sweep")
     grid = spec.grid()
@@ -1220,19 +1242,22 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     fields = tuple(record_fields(spec.plant))
     out = None if out is None else Path(out)
     notes = []
+    writer = parallel.is_writer()  # multi-host: process 0 owns the files (see module doc)
+    progress = progress and writer
 
     def auto():
         c, note = choose_chunk(spec.config, n, devs)
         notes.append(note)
         return c
 
-    if out is not None:
+    if out is not None and writer:
         chunk = _check_out_dir(out, spec, chunk, len(devs), n, auto)
         (out / "chunks").mkdir(exist_ok=True)
         for t in (out / "chunks").glob("*.tmp-*"):
             t.unlink()
-    else:
+    elif out is None:
         chunk = auto() if chunk is None else effective_chunk(n, chunk, len(devs), spec.plant)
+    chunk = int(parallel.broadcast(np.asarray(chunk if writer else 0, np.int64)))
     if progress and notes:
         print(notes[0], flush=True)
     n_chunks = -(-n // chunk)
@@ -1248,17 +1273,22 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
             raise RuntimeError("a cell was run twice")  # cannot happen: chunks are disjoint
         done[cells] = True
 
-    todo = []
-    for k in range(n_chunks):
-        p = None if out is None else _chunk_path(out, k)
-        if p is not None and p.exists():
-            with np.load(p) as z:
-                put(z["cells"], {f: z[f] for f in fields})
-        else:
-            todo.append(k)
+    finished = np.zeros(n_chunks, bool)
+    if out is not None and writer:
+        for k in range(n_chunks):
+            p = _chunk_path(out, k)
+            if p.exists():
+                with np.load(p) as z:
+                    put(z["cells"], {f: z[f] for f in fields})
+                finished[k] = True
+    finished = np.asarray(parallel.broadcast(finished), bool)
+    todo = [k for k in range(n_chunks) if not finished[k]]
+    if not writer:  # the other hosts run the same chunks but hold no finished ones
+        for k in np.nonzero(finished)[0]:
+            done[k * chunk:min((k + 1) * chunk, n)] = True
 
     t0 = time.perf_counter()
-    runner = Runner(spec.config, chunk, devs) if todo else None
+    runner = Runner(spec.config, round_up(chunk, len(devs)), devs) if todo else None
     t_compile = runner.compile_time if runner else 0.0
     t_setup = runner.setup_time if runner else 0.0
     if runner and progress:
@@ -1271,7 +1301,7 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     def finish(k, cells, handle):
         nonlocal ran
         rec = runner.fetch(handle)
-        if out is not None:
+        if out is not None and writer:
             _atomic_write(_chunk_path(out, k), lambda f: np.savez(f, cells=cells, **rec))
         put(cells, rec)
         ran += 1
@@ -1298,6 +1328,8 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     if not done.all():
         raise SweepInterrupted(f"stopped after {ran} chunk(s): {int(done.sum())}/{n} cells "
                                f"done; run again with the same spec and out dir to resume")
+    if not writer:
+        return None
     cells_run = ran * chunk if ran else 0
     timing = dict(compile_time_s=float(t_compile), setup_time_s=float(t_setup),
                   run_time_s=float(t_run), cells=int(n), cells_run=int(min(cells_run, n)),

@@ -120,3 +120,49 @@ def test_tune_gradient_same_on_four_devices(tmp_path):
     np.testing.assert_allclose(out[4]["loss"], out[1]["loss"], rtol=1e-9)
     np.testing.assert_allclose(out[4]["grad"], out[1]["grad"], rtol=1e-7, atol=1e-10)
     assert max(abs(x) for x in out[1]["grad"]) > 1e-3
+
+
+def _free_port():
+    import socket
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _sweep_hosts(spec, out, n_hosts, *extra):
+    """The same sweep command on ``n_hosts`` local processes (jax.distributed, Gloo), each
+    with 2 forced host devices."""
+    port = _free_port()
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
+    code = "import sys; from capjax import cli; sys.exit(cli.main(sys.argv[1:]))"
+    procs = [subprocess.Popen(
+        [sys.executable, "-c", code, "sweep", str(spec), "--out", str(out), "--chunk", "16",
+         "--no-boundary", "--no-plots", "--no-progress", "--coordinator", f"localhost:{port}",
+         "--num-processes", str(n_hosts), "--process-id", str(i), *extra],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for i in range(n_hosts)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    return [(p.returncode, o, e) for p, (o, e) in zip(procs, outs)]
+
+
+def test_two_hosts_equal_one_device_and_resume_on_one_host(runs):
+    """A sweep over 2 processes x 2 devices (process 0 writes) gives the single-device
+    outcomes; one stopped after a chunk on 2 hosts and finished on 1 host too."""
+    spec, tmp, r1, _ = runs
+    res = _sweep_hosts(spec, tmp / "hosts", 2)
+    for rc, o, e in res:
+        assert rc == 0, e[-2000:]
+    assert "on 2 hosts" in res[0][1] and "cpu x4" in res[0][1]
+    lines = [ln for ln in res[1][1].splitlines() if not ln.startswith("[Gloo]")]
+    assert lines == []  # only process 0 reports (Gloo's own connection lines aside)
+    with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
+            xr.open_dataset(tmp / "hosts" / "results.nc", engine="h5netcdf") as b:
+        _same(a, b)
+    part = _sweep_hosts(spec, tmp / "hosts_resume", 2, "--max-chunks", "1")
+    assert [rc for rc, _, _ in part] == [3, 3], part[0][2][-2000:]
+    rest = _sweep(spec, tmp / "hosts_resume", "--devices", "1")
+    assert rest.returncode == 0, rest.stderr[-2000:]
+    with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
+            xr.open_dataset(tmp / "hosts_resume" / "results.nc", engine="h5netcdf") as b:
+        _same(a, b)
