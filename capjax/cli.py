@@ -396,10 +396,15 @@ def cmd_tune(args) -> int:
     n = spec.sweep.grid().n_cells
     steps = spec.steps if args.steps is None else args.steps
     names = ", ".join(t.path for t in spec.params)
-    print(f"tune {spec.name!r} ({spec.sweep.plant} plant, {spec.sweep.robot}): {names} over "
-          f"{n} training pushes, {steps} steps -> {out}", flush=True)
+    from capjax import parallel as _par
+    if _par.is_writer():
+        print(f"tune {spec.name!r} ({spec.sweep.plant} plant, {spec.sweep.robot}): {names} over "
+              f"{n} training pushes, {steps} steps -> {out}", flush=True)
+    from capjax import parallel
     ds = tune.run_tune(spec, steps=args.steps, devices=args.devices,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress and parallel.is_writer())
+    if not parallel.is_writer():  # several hosts: process 0 writes and reports
+        return 0
     (out / "spec.toml").write_text(spec.to_toml())
     written = [results.save_results(ds, out / "tune.nc")]
     best = tune.best_params(ds)
