@@ -307,7 +307,7 @@ def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: 
             plt.close(fig)
             raise ConfigError("MP4 needs ffmpeg on the PATH; write a .gif instead")
         writer = animation.FFMpegWriter(fps=fps, bitrate=2400)
-    anim.save(out, writer=writer)
+    anim.save(out, writer=writer, dpi=fig.dpi)  # (not savefig.dpi: frames of the stated size)
     plt.close(fig)
     return out
 
