@@ -174,6 +174,27 @@ def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, s
                 bytes_per_rollout=(runner.device_bytes or float("nan")) * n_dev / batch)
 
 
+def c_pushed_qpos(robot, n_steps=250, force=150.0, push_time=0.1) -> np.ndarray:
+    """C MuJoCo reference trajectory for accuracy checks: ``robot`` (a loaded
+    :class:`capjax.robots.Robot`, with its solver settings) holding the nominal posture
+    under its servos, ``force`` N forward on the torso for ``push_time`` s; qpos of every
+    one of ``n_steps`` physics steps, shape (n_steps, nq)."""
+    import mujoco
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.qpos0
+    d.ctrl[:] = robot.ctrl0
+    mujoco.mj_forward(m, d)
+    torso = int(robot.body_id[robot.torso_body])
+    n_push = int(round(push_time / m.opt.timestep))
+    out = np.zeros((n_steps, m.nq))
+    for k in range(n_steps):
+        d.xfrc_applied[torso, 0] = force if k < n_push else 0.0
+        mujoco.mj_step(m, d)
+        out[k] = d.qpos
+    return out
+
+
 def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None, solver=None) -> dict:
     """C MuJoCo bare physics with ``mujoco.rollout`` on ``threads`` threads (default every
     core), same worlds as :func:`bench_mjx_bare`: dict(run_s, steps_per_s, threads)."""

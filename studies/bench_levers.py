@@ -98,25 +98,13 @@ def physics_error(robot, s_over, n_steps=250, force=150.0):
     from mujoco import mjx
 
     from capjax import robots
+    from capjax.bench import c_pushed_qpos
     solver = robots.SolverSettings(**s_over)
     r = robots.load_robot(robot, solver=solver)
     acc = robots.load_robot(robot, solver=robots.SolverSettings(
         **{**s_over, "iterations": 100, "ls_iterations": 50}))
     torso = int(r.body_id[r.torso_body])
     n_push = int(round(0.1 / solver.timestep))
-
-    def c_traj(rb):
-        m = rb.mj_model
-        d = mujoco.MjData(m)
-        d.qpos[:] = rb.qpos0
-        d.ctrl[:] = rb.ctrl0
-        mujoco.mj_forward(m, d)
-        out = []
-        for k in range(n_steps):
-            d.xfrc_applied[torso, 0] = force if k < n_push else 0.0
-            mujoco.mj_step(m, d)
-            out.append(d.qpos.copy())
-        return np.array(out)
 
     m = r.mj_model
     d = mujoco.MjData(m)
@@ -134,6 +122,7 @@ def physics_error(robot, s_over, n_steps=250, force=150.0):
 
         _, q = jax.jit(lambda dd: jax.lax.scan(body, dd, np.arange(n_steps)))(dx)
     q = np.asarray(q)
+    c_traj = lambda rb: c_pushed_qpos(rb, n_steps, force)
     return float(np.abs(q - c_traj(r)).max()), float(np.abs(q - c_traj(acc)).max())
 
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from capjax import robots
+from capjax.bench import c_pushed_qpos
 from capjax.errors import ConfigError, RobotModelError
 
 ROBOT_NAMES = ("chidori", "jaxon")
@@ -248,32 +249,15 @@ def test_solver_settings_override():
         robots.SolverSettings(integrator="verlet")
 
 
-def _pushed_qpos(r, n_steps=250, force=150.0):
-    """C MuJoCo, servos holding the nominal posture, 150 N on the torso for 0.1 s."""
-    m = r.mj_model
-    d = mujoco.MjData(m)
-    d.qpos[:] = r.qpos0
-    d.ctrl[:] = r.ctrl0
-    mujoco.mj_forward(m, d)
-    torso = int(r.body_id[r.torso_body])
-    n_push = int(round(0.1 / m.opt.timestep))
-    out = []
-    for k in range(n_steps):
-        d.xfrc_applied[torso, 0] = force if k < n_push else 0.0
-        mujoco.mj_step(m, d)
-        out.append(d.qpos.copy())
-    return np.array(out)
-
-
 @pytest.mark.parametrize("robot", ["chidori", "jaxon"])
 def test_speed_solver_settings_match_an_accurate_solver(robot):
     """The default (speed) solver settings -- 4 Newton iterations, 8 line-search -- give the
     trajectory of a converged solver (100 / 50) on a pushed 0.5 s rollout (C MuJoCo; MJX
     matches C to 2e-6, test_mjx_matches_c). One iteration is visibly less accurate."""
-    fast = _pushed_qpos(robots.load_robot(robot))
-    acc = _pushed_qpos(robots.load_robot(robot, solver=robots.SolverSettings(
+    fast = c_pushed_qpos(robots.load_robot(robot))
+    acc = c_pushed_qpos(robots.load_robot(robot, solver=robots.SolverSettings(
         iterations=100, ls_iterations=50)))
-    one = _pushed_qpos(robots.load_robot(robot, solver=robots.SolverSettings(iterations=1)))
+    one = c_pushed_qpos(robots.load_robot(robot, solver=robots.SolverSettings(iterations=1)))
     err, err_one = np.abs(fast - acc).max(), np.abs(one - acc).max()
     assert err < 1e-4, err
     assert err_one > err
