@@ -7,7 +7,11 @@ flip the outcome of a cell on the recoverable boundary (seen: 1 of 64 cells). In
 the outcomes agree exactly (asserted); the continuous records do not always (seen in 1-2 of
 44 recovered cells: a touchdown or lift-off decided one or a few ticks apart moves
 time_extended/time_shortened by 0.01-0.05 s and cmp_offset by 1e-5 m), so only outcomes are
-compared here; making the sharded run bit-identical is open work (issue 6).
+compared here. The runs are not bit-identical because XLA CPU's vectorised math differs with
+the per-device batch size, and the gait's discrete events amplify the last-bit differences
+(studies/scaling_devices.py measures it: recovered margins agree to 1.6e-7 m at the 99th
+percentile). Also here: a tune step's loss and gradient on 4 devices, and a sweep over two
+local processes (jax.distributed with Gloo, 2 devices each), against one device.
 """
 
 import os
