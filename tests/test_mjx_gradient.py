@@ -1,0 +1,50 @@
+"""Full-body closed loop: the forward-mode gradient through controller + IK + MJX, and the
+JAXON-like humanoid stepping on the spot (split from test_mjx_loop.py so the two slowest
+compilations run in different pytest workers)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import capjax as cj
+
+pytestmark = pytest.mark.slow
+
+
+def test_margin_has_finite_forward_mode_gradient_wrt_stride_limit():
+    """d margin / d s_x^max and d T_min through controller + IK + MJX (jvp: the solver's
+    iterations > 1 rule out reverse mode), against central finite differences."""
+    with jax.enable_x64(False):
+        from capjax.plants import mjx as pm
+        plant = pm.MjxPlant("chidori")
+        roll = plant.rollout_fn(pm.MjxConfig(duration=1.6))
+        p0, g = plant.default_params(), plant.default_gait()
+        push = cj.Push(magnitude=150.0, direction=0.0, onset=1.2, duration=0.1, height=1.0)
+
+        def margin(fwd, tmin):
+            p = p0.replace(stride_limits=p0.stride_limits.replace(forward=fwd), t_min=tmin)
+            return roll(p, g, push)[0].margin
+
+        x = (jnp.float32(0.35), jnp.float32(0.8))
+        jvp = jax.jit(lambda a, b, da, db: jax.jvp(margin, (a, b), (da, db)))
+        _, d_fwd = jvp(*x, jnp.float32(1.0), jnp.float32(0.0))
+        _, d_tmin = jvp(*x, jnp.float32(0.0), jnp.float32(1.0))
+        # the finite differences reuse the jvp's executable (its primal output): one compile
+        f = lambda a, b: jvp(a, b, jnp.float32(0.0), jnp.float32(0.0))[0]
+        eps = 1e-3
+        fd_fwd = (f(x[0] + eps, x[1]) - f(x[0] - eps, x[1])) / (2 * eps)
+        fd_tmin = (f(x[0], x[1] + eps) - f(x[0], x[1] - eps)) / (2 * eps)
+    assert np.isfinite(d_fwd) and np.isfinite(d_tmin) and abs(float(d_fwd)) > 1e-3
+    np.testing.assert_allclose([d_fwd, d_tmin], [fd_fwd, fd_tmin], rtol=1e-2, atol=1e-4)
+
+
+def test_jaxon_walks_on_the_spot():
+    """The JAXON-like humanoid (127 kg, 1.88 m) steps on the spot for 10 s unpushed."""
+    with jax.enable_x64(False):
+        from capjax.plants import mjx as pm
+        plant = pm.MjxPlant("jaxon")
+        roll = plant.rollout_fn(pm.MjxConfig(duration=11.0))
+        rec = jax.jit(roll)(plant.default_params(), plant.default_gait(), cj.Push())[0]
+    assert not bool(rec.fell) and not bool(rec.detected)
+    assert int(rec.n_steps) >= 8 and float(rec.slip) < 0.01
