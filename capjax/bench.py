@@ -135,27 +135,34 @@ def _float32(fn):
 bench_mjx_bare = _float32(bench_mjx_bare)
 
 
+def closed_loop_runner(robot_name, batch, duration, devices=None, solver=None, **config):
+    """``(plant, config, runner)``: the full-body closed loop of ``batch`` rollouts of
+    ``duration`` s as the compiled :class:`capjax.sweep.Runner` a sweep uses (cached: a
+    sweep of the same config and chunk size compiles nothing more). ``config`` overrides
+    :class:`capjax.plants.mjx.MjxConfig` fields, ``solver`` the robot's
+    :class:`capjax.robots.SolverSettings` (None: its defaults)."""
+    from capjax import sweep
+    from capjax.plants import mjx as pm
+    plant = sweep.mjx_plant(robot_name, solver)
+    cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
+                               timestep=plant.timestep, solver=solver)
+    return plant, cfg, sweep.Runner(cfg, batch, devices)
+
+
+def physics_steps(plant, cfg) -> int:
+    """Physics steps of one rollout of a closed-loop config (whole control ticks)."""
+    return int(round(cfg.duration / plant.timestep)) // cfg.mjx.decimation * cfg.mjx.decimation
+
+
 def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, solver=None,
                      **config) -> dict:
     """Controller + IK + MJX closed loop: ``batch`` rollouts of ``duration`` s pushed at
-    mid-rollout (0-600 N, 0.1 s, random directions), sharded over ``devices``, through the
-    same compiled executable a sweep uses (:class:`capjax.sweep.Runner`, cached: a sweep of
-    the same config and chunk size compiles nothing more); ``config`` overrides
-    :class:`capjax.plants.mjx.MjxConfig` fields, ``solver`` the robot's
-    :class:`capjax.robots.SolverSettings`. dict(compile_s, setup_s, run_s, steps_per_s
-    (physics steps), bytes_per_rollout)."""
+    mid-rollout (0-600 N, 0.1 s, random directions), sharded over ``devices``, through
+    :func:`closed_loop_runner` (``solver``, ``config`` as there). dict(compile_s, setup_s,
+    run_s, steps_per_s (physics steps), bytes_per_rollout)."""
     import jax
     from capjax import sweep
-    from capjax.plants import mjx as pm
-    if solver is None:
-        plant = sweep.mjx_plant(robot_name)
-        cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
-                                   timestep=plant.timestep)
-    else:
-        plant = sweep.mjx_plant(robot_name, solver)
-        cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
-                                   timestep=plant.timestep, solver=solver)
-    runner = sweep.Runner(cfg, batch, devices)
+    plant, cfg, runner = closed_loop_runner(robot_name, batch, duration, devices, solver, **config)
     pushes = lipm_pushes(batch)
     pushes = jax.tree_util.tree_map(np.asarray, pushes.replace(onset=pushes.onset * 0 + 0.5 * duration))
     params = sweep._broadcast_params(plant.default_params(), batch)
@@ -167,10 +174,9 @@ def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, s
             t0 = time.perf_counter()
             jax.block_until_ready(runner.compiled(*args))
             times.append(time.perf_counter() - t0)
-    n_phys = int(round(duration / plant.timestep)) // cfg.mjx.decimation * cfg.mjx.decimation
     n_dev = len(runner.devices)
     return dict(compile_s=runner.compile_time, setup_s=runner.setup_time, run_s=min(times),
-                steps_per_s=batch * n_phys / min(times),
+                steps_per_s=batch * physics_steps(plant, cfg) / min(times),
                 bytes_per_rollout=(runner.device_bytes or float("nan")) * n_dev / batch)
 
 
@@ -399,7 +405,7 @@ def _all(args, batches, devs):
             if fit is None:
                 print(f"{'fit':>8} (device memory unknown on {devs[0].platform}: skipped)")
                 continue
-            print(f"largest batch that fits: {fit} ({sweep_pct()} of {limit / 2**30:.1f} GiB "
+            print(f"largest batch that fits: {fit} ({sweep.MEMORY_FRACTION:.0%} of {limit / 2**30:.1f} GiB "
                   f"per device at {last_mem / 1024:.1f} KiB per rollout)", flush=True)
             b = fit
         b = -(-b // n_dev) * n_dev
@@ -427,11 +433,6 @@ def _all(args, batches, devs):
               f"compile {s['compile_s']:.1f} s + run {s['run_s']:.1f} s "
               f"({s['cells_per_s']:,.1f} cells/s); {s['note']}; fell {s['n_fell']}, "
               f"diverged {s['n_diverged']}", flush=True)
-
-
-def sweep_pct():
-    from capjax import sweep
-    return f"{sweep.MEMORY_FRACTION:.0%}"
 
 
 def _solver(plant):

@@ -396,11 +396,10 @@ def cmd_tune(args) -> int:
     n = spec.sweep.grid().n_cells
     steps = spec.steps if args.steps is None else args.steps
     names = ", ".join(t.path for t in spec.params)
-    from capjax import parallel as _par
-    if _par.is_writer():
+    from capjax import parallel
+    if parallel.is_writer():
         print(f"tune {spec.name!r} ({spec.sweep.plant} plant, {spec.sweep.robot}): {names} over "
               f"{n} training pushes, {steps} steps -> {out}", flush=True)
-    from capjax import parallel
     ds = tune.run_tune(spec, steps=args.steps, devices=args.devices,
                        progress=not args.no_progress and parallel.is_writer())
     if not parallel.is_writer():  # several hosts: process 0 writes and reports
@@ -453,12 +452,9 @@ def cmd_render(args) -> int:
                "axes": {"impulse": {"values": [args.impulse]}}}
         raw["params"] = {"strategies": {"fall_mode": 1.0 if args.fall_mode else 0.0}}
         spec = sweep.load_spec(raw)
-        grid = spec.grid()
-        grid.validate()
-        import jax
-        p, q = grid.inputs(np.array([0]))
-        one = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], t)
-        params, push, plant, robot, gait = one(p), one(q), spec.plant, spec.robot, spec.gait
+        spec.grid().validate()
+        params, push = render.spec_cell(spec, 0)
+        plant, robot, gait = spec.plant, spec.robot, spec.gait
         duration = spec.config.duration
     try:
         w, h = (int(x) for x in args.size.lower().split("x"))
@@ -512,10 +508,10 @@ def main(argv=None) -> int:
     from capjax import parallel
     parallel.use_all_cpu_cores()  # before JAX starts its backends
     args = build_parser().parse_args(argv)
-    if getattr(args, "coordinator", None) or "CAPJAX_COORDINATOR" in __import__("os").environ:
-        parallel.initialize_distributed(getattr(args, "coordinator", None),
-                                        getattr(args, "num_processes", None),
-                                        getattr(args, "process_id", None))
+    # several hosts (a no-op without --coordinator or CAPJAX_COORDINATOR)
+    parallel.initialize_distributed(getattr(args, "coordinator", None),
+                                    getattr(args, "num_processes", None),
+                                    getattr(args, "process_id", None))
     from capjax.errors import CapjaxError
     from capjax.sweep import SweepInterrupted
     try:

@@ -141,6 +141,7 @@ def _top_view(ax, traj, i, sole, span):
 def _side_view(ax, model, data_xpos, traj, i):
     """Geoms projected on the x-z plane (matplotlib fallback for the 3-D view)."""
     import mujoco
+    from matplotlib.patches import Circle
     xpos, xmat = data_xpos
     for g in range(model.ngeom):
         if model.geom_bodyid[g] == 0:
@@ -160,8 +161,7 @@ def _side_view(ax, model, data_xpos, traj, i):
                     [w[:, 2].min(), w[:, 2].min(), w[:, 2].max(), w[:, 2].max()],
                     color="C0", alpha=0.5)
         elif t == mujoco.mjtGeom.mjGEOM_SPHERE or t == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
-            ax.add_patch(__import__("matplotlib").patches.Circle((p[0], p[2]), s[0], color="C0",
-                                                                  alpha=0.7))
+            ax.add_patch(Circle((p[0], p[2]), s[0], color="C0", alpha=0.7))
     cx = float(traj["feet"][i].mean(0)[0])
     ax.axhline(0, color="0.3", lw=1)
     ax.plot(traj["cp"][i][0], 0, "o", color="C3", ms=6)
@@ -181,8 +181,8 @@ class _GLView:
     def make(model, width, height):
         if os.environ.get("CAPJAX_RENDER_GL", "1") == "0":
             return None
+        import mujoco
         try:
-            import mujoco
             r = mujoco.Renderer(model, height, width)
         except Exception:  # noqa: BLE001 - no display/EGL/OSMesa: fall back to matplotlib
             return None
@@ -191,7 +191,6 @@ class _GLView:
         model.vis.headlight.diffuse[:] = 0.6
         v = _GLView()
         v.r, v.model = r, model
-        import mujoco
         v.cam = mujoco.MjvCamera()
         v.cam.distance, v.cam.elevation, v.cam.azimuth = 3.2, -15.0, 135.0
         return v
@@ -352,7 +351,11 @@ def cell_inputs(results_path: str | Path, selection: dict[str, str]):
         raise ConfigError(f"--cell names unknown dimensions {sorted(unknown)}: the dimensions "
                           f"are {list(grid.dims)}")
     flat = int(np.ravel_multi_index(index, grid.shape)) if grid.shape else 0
-    params, push = grid.inputs(np.array([flat]))
+    return (spec, *spec_cell(spec, flat))
+
+
+def spec_cell(spec, cell: int):
+    """(ControllerParams, Push) with scalar leaves of flat cell ``cell`` of ``spec``'s grid."""
     import jax
-    one = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x)[0], t)
-    return spec, one(params), one(push)
+    params, push = spec.grid().inputs(np.array([cell]))
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[0], (params, push))

@@ -60,21 +60,18 @@ def _pushes(n_dir, n_imp, high, t_onset):
 
 
 def run_variant(name, robot, pushes, duration, devices=None, repeats=1):
-    import jax
-
     from capjax import robots, sweep
-    from capjax.plants import mjx as pm
+    from capjax.bench import closed_loop_runner, physics_steps
+    from capjax.parallel import round_up
     s_over, c_over = VARIANTS[name]
     solver = robots.SolverSettings(**s_over) if s_over else None
-    t0 = time.perf_counter()
-    plant = sweep.mjx_plant(robot, solver)
-    t_setup = time.perf_counter() - t0
-    cfg = sweep.MjxSweepConfig(robot=robot, mjx=pm.MjxConfig(duration=duration, **c_over),
-                               timestep=plant.timestep, solver=solver)
-    n = len(pushes.magnitude)
-    from capjax.parallel import round_up
     devs = sweep._devices(devices)
-    runner = sweep.Runner(cfg, round_up(n, len(devs)), devs)
+    n = len(pushes.magnitude)
+    t0 = time.perf_counter()
+    sweep.mjx_plant(robot, solver)
+    t_setup = time.perf_counter() - t0
+    plant, cfg, runner = closed_loop_runner(robot, round_up(n, len(devs)), duration, devs, solver,
+                                            **c_over)
     params = plant.default_params()
     params = sweep._broadcast_params(params.replace(
         strategies=params.strategies.replace(fall_mode=0.0)), n)
@@ -84,9 +81,9 @@ def run_variant(name, robot, pushes, duration, devices=None, repeats=1):
         t1 = time.perf_counter()
         rec = runner.fetch(runner.dispatch(params, plant.default_gait(), pushes))
         times.append(time.perf_counter() - t1)
-    n_phys = int(round(duration / plant.timestep)) // cfg.mjx.decimation * cfg.mjx.decimation
     return rec, dict(setup_s=t_setup, compile_s=runner.compile_time, run_s=min(times),
-                     steps_per_s=runner.chunk * n_phys / min(times), batch=runner.chunk,
+                     steps_per_s=runner.chunk * physics_steps(plant, cfg) / min(times),
+                     batch=runner.chunk,
                      device=f"{devs[0].platform} {getattr(devs[0], 'device_kind', '')} x{len(devs)}")
 
 
