@@ -158,8 +158,11 @@ def test_two_hosts_equal_one_device_and_resume_on_one_host(runs):
     for rc, o, e in res:
         assert rc == 0, e[-2000:]
     assert "on 2 hosts" in res[0][1] and "cpu x4" in res[0][1]
-    lines = [ln for ln in res[1][1].splitlines() if not ln.startswith("[Gloo]")]
-    assert lines == []  # only process 0 reports (Gloo's own connection lines aside)
+    # Only process 0 reports. Gloo's C++ connection lines also reach stdout, from several
+    # threads (so they can arrive split), hence the check is for capjax's own words.
+    ours = ("wrote", "results.nc", "total", "cells/s")
+    assert all(w in res[0][1] for w in ours)
+    assert not [w for w in ours if w in res[1][1]], res[1][1][-2000:]
     with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
             xr.open_dataset(tmp / "hosts" / "results.nc", engine="h5netcdf") as b:
         _same(a, b)
