@@ -1047,11 +1047,17 @@ def _batch_fn(config):
 
 
 def _precision(config):
-    """MJX rollouts run with x64 off (a float64 session would make them float64)."""
+    """MJX rollouts run with x64 off (a float64 session would make them float64); a float64
+    LIPM sweep turns x64 on for itself, so that the spec's dtype is honoured without
+    JAX_ENABLE_X64 (JAX would otherwise truncate to float32, with a warning per array)."""
     import contextlib
 
     import jax
-    return jax.enable_x64(False) if isinstance(config, MjxSweepConfig) else contextlib.nullcontext()
+    if isinstance(config, MjxSweepConfig):
+        return jax.enable_x64(False)
+    if getattr(config, "dtype", "float32") == "float64":
+        return jax.enable_x64(True)
+    return contextlib.nullcontext()
 
 
 def plant_of(config) -> str:

@@ -19,8 +19,10 @@ run() { local t=$1; shift; log "$*"; timeout "$t" "$@" 2>&1 | tee -a "$OUT/log.t
 case "${1:-1}" in
 1)  # issue 5's side-by-side table + 10k sweep, then the LIPM at GPU batch sizes (issue 2)
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
-  run 430 python3 studies/bench_mjx.py --batches 4096 16384 fit --duration 1.0 --sweep-cells 10000
-  run 140 python3 -m capjax.bench --plant lipm --batches 65536 262144 1048576 --repeats 2
+  # cheapest first, so that a call cut short still brings back the earlier figures
+  run 90 python3 -m capjax.bench --plant lipm --batches 65536 262144 1048576 --repeats 2
+  run 250 python3 studies/bench_mjx.py --batches 4096 --duration 1.0 --sweep-cells 10000
+  run 180 python3 studies/bench_mjx.py --batches 16384 fit --duration 1.0 --sweep-cells 0
   ;;
 2)  # speed levers with their accuracy checks; then the batch-1024 row
   run 470 python3 studies/bench_levers.py --directions 32 --impulses 32 --duration 4.0 \
