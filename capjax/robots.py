@@ -192,6 +192,8 @@ class Robot:
     nominal_posture: Mapping[str, float]  # rad, every named joint
     fall_posture: Mapping[str, float]     # rad, every named joint (nominal where unset)
     solver: SolverSettings
+    controller: Mapping[str, Any]   # ControllerParams defaults of this robot ([controller])
+    loop: Mapping[str, float]       # MjxConfig defaults of this robot ([loop])
     # --- model ---
     mj_model: mujoco.MjModel
     # --- indices (all resolved by the loader) ---
@@ -330,6 +332,53 @@ class _Spec:
                 raise RobotModelError(f"{self.path}: {key}.{n} = {v!r} must be a number (rad)")
             out[n] = float(v)
         return out
+
+
+# Robot-specific defaults a spec may set: [controller] keys are ControllerParams fields
+# (tables for its nested dataclasses, e.g. [controller.stride_limits]); [loop] keys are the
+# full-body loop settings that depend on the robot's servos and inertia.
+LOOP_KEYS = ("zmp_feedback", "zmp_feedback_limit")
+
+
+def _tuning_tables(spec: "_Spec", spec_path: Path) -> tuple[dict, dict]:
+    import dataclasses as dc
+
+    from capjax import params as prm
+    ctl = spec.get("controller", dict, {})
+    fields = {f.name: f for f in dc.fields(prm.ControllerParams)}
+    managed = ("mass", "com_height", "sole", "theta_lim", "strategies")
+    out: dict[str, Any] = {}
+    for k, v in ctl.items():
+        if k not in fields or k in managed:
+            allowed = sorted(set(fields) - set(managed))
+            raise RobotModelError(f"{spec_path}: [controller].{k} is not a controller "
+                                  f"parameter a robot may set (allowed: {allowed})")
+        if isinstance(v, dict):
+            sub = {f.name for f in dc.fields(getattr(prm.ControllerParams(), k))}
+            bad = sorted(set(v) - sub)
+            if bad:
+                raise RobotModelError(f"{spec_path}: [controller.{k}] has unknown keys {bad} "
+                                      f"(allowed: {sorted(sub)})")
+            out[k] = {kk: _number(spec_path, f"controller.{k}.{kk}", vv) for kk, vv in v.items()}
+        elif isinstance(v, list):
+            out[k] = tuple(_number(spec_path, f"controller.{k}", x) for x in v)
+        else:
+            out[k] = _number(spec_path, f"controller.{k}", v)
+    loop = spec.get("loop", dict, {})
+    for k in loop:
+        if k not in LOOP_KEYS:
+            raise RobotModelError(f"{spec_path}: [loop].{k} is unknown (allowed: {list(LOOP_KEYS)})")
+    loop = {k: _number(spec_path, f"loop.{k}", v) for k, v in loop.items()}
+    for k, v in loop.items():
+        if not v >= 0.0:
+            raise ConfigError(f"{spec_path}: loop.{k} = {v} must be >= 0")
+    return out, loop
+
+
+def _number(spec_path: Path, key: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise RobotModelError(f"{spec_path}: {key} = {v!r} must be a number")
+    return float(v)
 
 
 def _name2id(m: mujoco.MjModel, obj: mujoco.mjtObj, name: str, what: str, field: str,
@@ -530,6 +579,8 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
                         ankle_x=spec.get("sole.ankle_x", float, 0.0),
                         ankle_height=spec.get("sole.ankle_height", float, 0.0))
 
+    controller, loop = _tuning_tables(spec, spec_path)
+
     # ---- nominal state ---------------------------------------------------------------
     root_adr = int(m.jnt_qposadr[rj])
     sole_site_ids = (site_id[sole_sites[0]], site_id[sole_sites[1]])
@@ -571,7 +622,8 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
         sole=sole,
         nominal_posture=types.MappingProxyType(nominal),
         fall_posture=types.MappingProxyType(fall),
-        solver=solver, mj_model=m,
+        solver=solver, controller=types.MappingProxyType(controller),
+        loop=types.MappingProxyType(loop), mj_model=m,
         joint_names=joint_names, joint_id=_ro(jid), qpos_adr=_ro(qadr), dof_adr=_ro(dadr),
         actuator_id=_ro(aid), jnt_range=_ro(jrange, float),
         root_qpos_adr=root_adr, root_dof_adr=int(m.jnt_dofadr[rj]),

@@ -754,7 +754,7 @@ def _mjx_setup(robot: str, table):
         if k in ("duration", "standing_time") and not kw[k] > 0:
             raise ConfigError(f"simulation.{k} = {kw[k]:g} s must be > 0"
                               + (" (negative duration)" if k == "duration" else ""))
-    config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts)
+    config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw).for_robot(r), timestep=ts)
     return config, controller_params_for(r), gait_params_for(r)
 
 

@@ -1,5 +1,5 @@
 """Full-body closed loop: the forward-mode gradient through controller + IK + MJX, and the
-JAXON-like humanoid stepping on the spot (split from test_mjx_loop.py so the two slowest
+JAXON-like humanoid walking (split from test_mjx_loop.py so the two slowest
 compilations run in different pytest workers)."""
 
 import jax
@@ -39,12 +39,22 @@ def test_margin_has_finite_forward_mode_gradient_wrt_stride_limit():
     np.testing.assert_allclose([d_fwd, d_tmin], [fd_fwd, fd_tmin], rtol=1e-2, atol=1e-4)
 
 
-def test_jaxon_walks_on_the_spot():
-    """The JAXON-like humanoid (127 kg, 1.88 m) steps on the spot for 10 s unpushed."""
+def test_jaxon_walks_on_the_spot_and_forward_two_metres():
+    """The JAXON-like humanoid (127 kg, 1.88 m), unpushed, in one batch of two 13.6 s
+    rollouts: stepping on the spot, and walking forward with 0.2 m steps (>= 2 m). Same
+    bounds as the CHIDORI-like robot (test_mjx_loop.py): slip < 1 cm, RMS ZMP error in single
+    support < 6 cm, no step modified."""
     with jax.enable_x64(False):
         from capjax.plants import mjx as pm
         plant = pm.MjxPlant("jaxon")
-        roll = plant.rollout_fn(pm.MjxConfig(duration=11.0))
-        rec = jax.jit(roll)(plant.default_params(), plant.default_gait(), cj.Push())[0]
-    assert not bool(rec.fell) and not bool(rec.detected)
-    assert int(rec.n_steps) >= 8 and float(rec.slip) < 0.01
+        roll = plant.rollout_fn(pm.MjxConfig(duration=13.6))
+        g = jax.tree_util.tree_map(lambda *x: jnp.asarray(x, jnp.float32),
+                                   plant.default_gait(), plant.default_gait(step_length=0.2))
+        push = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), cj.Push())
+        rec = jax.jit(jax.vmap(lambda gi, qi: roll(plant.default_params(), gi, qi)[0]))(g, push)
+        r = {k: np.asarray(v) for k, v in vars(rec).items()}
+    print({k: np.round(v.astype(float), 3).tolist() for k, v in r.items()})
+    assert not r["fell"].any() and not r["detected"].any() and not r["diverged"].any()
+    assert (r["n_steps"] >= 10).all() and (r["slip"] < 0.01).all() and (r["zmp_error"] < 0.06).all()
+    assert (r["step_shift"] < 1e-3).all() and (r["time_shortened"] < 1e-3).all()
+    assert abs(r["forward_distance"][0]) < 0.05 and r["forward_distance"][1] >= 2.0

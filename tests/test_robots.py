@@ -261,3 +261,35 @@ def test_speed_solver_settings_match_an_accurate_solver(robot):
     err, err_one = np.abs(fast - acc).max(), np.abs(one - acc).max()
     assert err < 1e-4, err
     assert err_one > err
+
+
+_TUNING = "\n[controller]\nt_min = 0.9\n[controller.stride_limits]\nbackward = 0.3\n[loop]\nzmp_feedback = 2.5\n"
+
+
+def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
+    """A spec's [controller] / [loop] tables become the robot's defaults; explicit values win."""
+    from capjax.plants.mjx import MjxConfig, controller_params_for
+    p = _spec_copy(tmp_path, "chidori", "[bodies]", _TUNING + "[bodies]")
+    r = robots.load_robot(p)
+    c = controller_params_for(r)
+    assert c.t_min == 0.9 and c.stride_limits.backward == 0.3
+    assert c.stride_limits.forward == controller_params_for(robots.load_robot("chidori")).stride_limits.forward
+    assert controller_params_for(r, t_min=0.7).t_min == 0.7
+    cfg = MjxConfig().for_robot(r)
+    assert cfg.zmp_feedback == 2.5 and cfg.zmp_feedback_limit == 0.08  # unset: the fallback
+    assert MjxConfig(zmp_feedback=1.5).for_robot(r).zmp_feedback == 1.5
+    assert MjxConfig().for_robot(robots.load_robot("jaxon")).zmp_feedback == 3.0
+
+
+@pytest.mark.parametrize("table, match", [
+    ("[controller]\nmass = 80.0\n", r"\[controller\]\.mass"),          # the loader's own
+    ("[controller]\nstride = 0.3\n", r"\[controller\]\.stride"),
+    ("[controller.stride_limits]\nback = 0.3\n", r"unknown keys \['back'\]"),
+    ("[controller]\nt_min = \"fast\"\n", r"controller\.t_min"),
+    ("[loop]\nzmp_gain = 2.0\n", r"\[loop\]\.zmp_gain"),
+    ("[loop]\nzmp_feedback = -1.0\n", r"loop\.zmp_feedback = -1\.0 must be >= 0"),
+])
+def test_robot_tuning_table_errors(tmp_path, table, match):
+    p = _spec_copy(tmp_path, "chidori", "[bodies]", table + "[bodies]")
+    with pytest.raises((RobotModelError, ConfigError), match=match):
+        robots.load_robot(p)

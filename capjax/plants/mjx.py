@@ -22,6 +22,7 @@ A fall (``Record.fell``) is a non-foot geom touching the floor, or the COG below
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import jax
 import jax.numpy as jnp
@@ -51,6 +52,9 @@ class MjxConfig:
     low-passed with time constant ``zmp_filter`` (s) and bounded by
     ``zmp_feedback_limit`` (m), so a ZMP that the multibody
     robot realises off the command (swing-leg inertia, servo lag) is compensated.
+    ``zmp_feedback`` / ``zmp_feedback_limit`` left at None take the robot's values (its
+    spec's ``[loop]`` table; else 1.0 and 0.08 m): a heavier robot on softer servos needs
+    more gain.
     scan_unroll: control ticks unrolled per iteration of the rollout's ``lax.scan`` (a
     speed setting only: results are the same).
     """
@@ -68,9 +72,9 @@ class MjxConfig:
     fall_motion_time: float = 1.0
     fall_com_ratio: float = 0.3
     com_follow: float = 0.08
-    zmp_feedback: float = 1.0
+    zmp_feedback: float | None = None
     zmp_filter: float = 0.05
-    zmp_feedback_limit: float = 0.08
+    zmp_feedback_limit: float | None = None
     scan_unroll: int = 1
     record_trajectory: bool = False
 
@@ -81,10 +85,21 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
+        for k in ("zmp_feedback", "zmp_feedback_limit"):
+            v = getattr(self, k)
+            if v is not None and not v >= 0.0:
+                raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
+
+    def for_robot(self, robot) -> "MjxConfig":
+        """This config with the fields left at None set from ``robot.loop``."""
+        fallback = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08)
+        return dataclasses.replace(self, **{
+            k: float(robot.loop.get(k, d)) for k, d in fallback.items() if getattr(self, k) is None})
 
 
 def controller_params_for(robot, **overrides) -> prm.ControllerParams:
-    """Controller parameters from a robot spec: mass, COG height, sole, theta_lim."""
+    """Controller parameters from a robot spec: mass, COG height, sole, theta_lim, and
+    the spec's ``[controller]`` defaults (e.g. its stride limits); ``overrides`` last."""
     s = robot.sole
     sole = prm.SoleGeometry(front=float(s.front), rear=float(s.back), inner=float(s.inner),
                             outer=float(s.outer))
@@ -92,7 +107,9 @@ def controller_params_for(robot, **overrides) -> prm.ControllerParams:
     # modified landing without making the stance foot slip; the LIPM's feet are instant.
     base = prm.ControllerParams(mass=float(robot.model_mass), com_height=float(robot.model_com_height),
                                 sole=sole, theta_lim=float(robot.theta_lim), t_min=0.8)
-    return dataclasses.replace(base, **overrides)
+    spec = {k: (dataclasses.replace(getattr(base, k), **v) if isinstance(v, Mapping) else v)
+            for k, v in robot.controller.items()}
+    return dataclasses.replace(base, **{**spec, **overrides})
 
 
 def gait_params_for(robot, **overrides) -> prm.GaitParams:
@@ -137,6 +154,7 @@ class LoopState:
     zmp_cmd_prev: jax.Array
     zmp_err2: jax.Array
     zmp_n: jax.Array
+    land_pos: jax.Array
 
 
 class MjxPlant:
@@ -188,6 +206,7 @@ class MjxPlant:
 
         from capjax.wholebody import ik as ik_lib
 
+        config = config.for_robot(self.robot)
         mx, layout, ec, ikc = self.mx, self.layout, self.est_consts, self.ik_consts
         d0, q0 = self.d0, jnp.asarray(self.qpos0)
         ctrl_qadr = jnp.asarray(self.ctrl_qadr)
@@ -221,7 +240,7 @@ class MjxPlant:
                             ctrl_at_fall=d0.ctrl, support_anchor=sole0[:, :2],
                             com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
                             zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
-                            zmp_err2=zero, zmp_n=zero)
+                            zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0))
 
             def tick(carry, _):
                 ls, gs, rec = carry
@@ -269,8 +288,14 @@ class MjxPlant:
                 sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
                 swing_target = sw.pos - corr
                 sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
-                sole_targets = sole_targets.at[swing_side].set(jnp.where(in_ss, swing_target,
-                                                                         sole_targets[swing_side]))
+                # The foot that has just landed is held where its swing reference ended
+                # until it becomes the support foot: it carries little load in early double
+                # support, so a target at its own measured position would let it drift
+                # with the body (a heavy robot slid its landed foot by 10 cm that way).
+                ss_targets = sole_targets.at[swing_side].set(swing_target)
+                land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
+                sole_targets = jnp.where(in_ss, ss_targets,
+                                         jnp.where(gs.fall_mode, sole_targets, land_pos))
                 # Angular momentum (Eq. 35) and its IK weight, blended by minimum jerk.
                 tau = momentum.torque_about_com(cmd.dcmp, params.mass)
                 l_ref = ls.l_gen + jnp.concatenate([tau, jnp.zeros(1)]) * dt
@@ -342,7 +367,8 @@ class MjxPlant:
                                 ctrl_at_fall=ctrl_fall_start, support_anchor=anchor,
                                 com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
                                 zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
-                                zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0))
+                                zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0),
+                                land_pos=land_pos)
                 gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
                 out = None
                 if config.record_trajectory:
