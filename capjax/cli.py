@@ -39,8 +39,9 @@ region.png from the grid) -> results/default, in about 2 minutes on a 2-core CPU
 it building and compiling. `capjax sweep --plant lipm` runs the LIPM default (24
 directions x 16 impulses x 2 support sides plus the bisected boundary of 3 strategy sets)
 -> results/default_lipm, in about 15 s. `capjax spec [--plant P]` prints them. Of the
-robots, only "chidori" is tuned for the full-body loop ("jaxon" falls within about 5 s
-even unpushed)."""
+robots, "chidori" is the one tuned for pushes in the full-body loop; "jaxon" walks (on
+the spot, forward) and recovers forward pushes, but most backward and sideways 500 N
+pushes fell."""
 
 PLANTS = ("mjx", "lipm")
 
@@ -209,8 +210,8 @@ def _load(spec_arg, plant=None, default_plant=None):
 
 def _plant_note(spec) -> None:
     if spec.plant == "mjx" and spec.robot != "chidori":
-        print(f"note: the full-body loop is tuned for 'chidori' only; {spec.robot!r} is not "
-              f"yet (it may fall even unpushed)", flush=True)
+        print(f"note: push recovery in the full-body loop is tuned for 'chidori'; "
+              f"{spec.robot!r} walks but is not tuned for pushes yet", flush=True)
 
 
 def _out_dir(args, spec) -> Path:

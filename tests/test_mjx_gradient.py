@@ -39,22 +39,55 @@ def test_margin_has_finite_forward_mode_gradient_wrt_stride_limit():
     np.testing.assert_allclose([d_fwd, d_tmin], [fd_fwd, fd_tmin], rtol=1e-2, atol=1e-4)
 
 
-def test_jaxon_walks_on_the_spot_and_forward_two_metres():
-    """The JAXON-like humanoid (127 kg, 1.88 m), unpushed, in one batch of two 13.6 s
-    rollouts: stepping on the spot, and walking forward with 0.2 m steps (>= 2 m). Same
-    bounds as the CHIDORI-like robot (test_mjx_loop.py): slip < 1 cm, RMS ZMP error in single
-    support < 6 cm, no step modified."""
+JAXON_CASES = [  # (step length m, push N, direction deg, onset s, angular momentum on)
+    (0.0, 0.0, 0.0, 1.3, 1.0),      # 0 on the spot
+    (0.2, 0.0, 0.0, 1.3, 1.0),      # 1 forward 2 m
+    (0.0, 500.0, 0.0, 1.384, 1.0),  # 2, 3: 500 N x 0.1 s forward on the chest (1.2 m) at
+    (0.0, 500.0, 0.0, 1.384, 0.0),  #   phase 0.4 of the first right single support
+]
+
+
+@pytest.fixture(scope="module")
+def jaxon():
+    """The JAXON-like humanoid (127 kg, 1.88 m): one batch of six 13.6 s rollouts."""
     with jax.enable_x64(False):
         from capjax.plants import mjx as pm
         plant = pm.MjxPlant("jaxon")
         roll = plant.rollout_fn(pm.MjxConfig(duration=13.6))
+        p = plant.default_params()
+        am = jnp.asarray([c[4] for c in JAXON_CASES], jnp.float32)
+        p = p.replace(strategies=p.strategies.replace(angular_momentum=am,
+                                                      fall_mode=jnp.zeros_like(am)))
+        axes = cj.batch_axes(p, "strategies.angular_momentum", "strategies.fall_mode")
         g = jax.tree_util.tree_map(lambda *x: jnp.asarray(x, jnp.float32),
-                                   plant.default_gait(), plant.default_gait(step_length=0.2))
-        push = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), cj.Push())
-        rec = jax.jit(jax.vmap(lambda gi, qi: roll(plant.default_params(), gi, qi)[0]))(g, push)
+                                   *[plant.default_gait(step_length=c[0]) for c in JAXON_CASES])
+        n = len(JAXON_CASES)
+        col = lambda j: jnp.asarray([c[j] for c in JAXON_CASES], jnp.float32)
+        push = cj.Push(magnitude=col(1), direction=jnp.deg2rad(col(2)), onset=col(3),
+                       duration=jnp.full(n, 0.1, jnp.float32), height=jnp.full(n, 1.2, jnp.float32))
+        rec = jax.jit(jax.vmap(lambda pi, gi, qi: roll(pi, gi, qi)[0], in_axes=(axes, 0, 0)))(p, g, push)
         r = {k: np.asarray(v) for k, v in vars(rec).items()}
-    print({k: np.round(v.astype(float), 3).tolist() for k, v in r.items()})
+    for i, c in enumerate(JAXON_CASES):
+        print(c, {k: round(float(v[i]), 3) for k, v in r.items()})
+    return r
+
+
+def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):
+    """Unpushed, on the spot and with 0.2 m steps (>= 2 m); the CHIDORI-like robot's bounds
+    (test_mjx_loop.py): slip < 1 cm, RMS ZMP error in single support < 6 cm, no step modified."""
+    r = {k: v[:2] for k, v in jaxon.items()}
     assert not r["fell"].any() and not r["detected"].any() and not r["diverged"].any()
     assert (r["n_steps"] >= 10).all() and (r["slip"] < 0.01).all() and (r["zmp_error"] < 0.06).all()
     assert (r["step_shift"] < 1e-3).all() and (r["time_shortened"] < 1e-3).all()
     assert abs(r["forward_distance"][0]) < 0.05 and r["forward_distance"][1] >= 2.0
+
+
+def test_jaxon_500n_forward_recovered_by_a_modified_step(jaxon):
+    """The paper's JAXON push (500 N x 0.1 s = 50 N s, forward, Sec. IV) at mid single
+    support is survived for 12 s after it by a modified step, with the angular-momentum
+    strategy (CMP offset used) and without it. What is not reproduced yet (issue 3 notes):
+    AM on surviving where AM off falls, and the backward push."""
+    r = jaxon
+    assert not r["fell"][2:4].any() and not r["diverged"][2:4].any()
+    assert (r["step_shift"][2:4] > 0.1).all() and (r["n_steps"][2:4] >= 10).all()
+    assert r["cmp_offset"][2] > 0.01 and r["cmp_offset"][3] == 0.0

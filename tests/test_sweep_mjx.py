@@ -54,7 +54,7 @@ def test_mjx_spec_takes_the_robots_defaults_with_overrides_on_top():
     # phase -> onset uses the plant's standing time (1.0 s)
     _, push = s.grid().inputs(np.arange(s.grid().n_cells))
     np.testing.assert_allclose(push.onset, 1.0 + 0.1 * 1.1 * 0.8)
-    j = sweep.load_spec(raw(robot="jaxon"))  # any robot is accepted (not tuned yet)
+    j = sweep.load_spec(raw(robot="jaxon"))  # any robot is accepted
     assert j.params.mass > s.params.mass and j.config.robot == "jaxon"
 
 
