@@ -144,8 +144,7 @@ def closed_loop_runner(robot_name, batch, duration, devices=None, solver=None, *
     from capjax import sweep
     from capjax.plants import mjx as pm
     plant = sweep.mjx_plant(robot_name, solver)
-    cfg = sweep.MjxSweepConfig(robot=robot_name,
-                               mjx=pm.MjxConfig(duration=duration, **config).for_robot(plant.robot),
+    cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
                                timestep=plant.timestep, solver=solver)
     return plant, cfg, sweep.Runner(cfg, batch, devices)
 

@@ -676,6 +676,11 @@ class MjxSweepConfig:
     timestep: float
     solver: Any = None  # capjax.robots.SolverSettings; None: the robot's defaults
 
+    def __post_init__(self):
+        # Settings left to the robot (None) are filled in here, so that equal settings
+        # are one cache key however they were given, and results record the values used.
+        object.__setattr__(self, "mjx", self.mjx.for_robot(_robot_model(self.robot)))
+
     @property
     def dt(self) -> float:
         return self.timestep * self.mjx.decimation
@@ -754,7 +759,7 @@ def _mjx_setup(robot: str, table):
         if k in ("duration", "standing_time") and not kw[k] > 0:
             raise ConfigError(f"simulation.{k} = {kw[k]:g} s must be > 0"
                               + (" (negative duration)" if k == "duration" else ""))
-    config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw).for_robot(r), timestep=ts)
+    config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts)
     return config, controller_params_for(r), gait_params_for(r)
 
 

@@ -16,3 +16,43 @@ def params():
 def gait():
     import capjax as cj
     return cj.GaitParams()
+
+
+def _run_mjx_cases(robot, cases, strategies, *, height, duration=13.6):
+    """Full-body rollouts of ``robot`` in one compiled, vmapped batch (float32).
+
+    cases: (step length m, push N, direction deg, onset s) per rollout, 0.1 s pushes at
+    ``height`` m. strategies: {Strategies field: one value per case} (batched).
+    Returns the MjxRecord fields as NumPy arrays, one entry per case (printed).
+    """
+    import jax.numpy as jnp
+    import numpy as np
+
+    import capjax as cj
+    with jax.enable_x64(False):
+        from capjax.plants import mjx as pm
+        plant = pm.MjxPlant(robot)
+        roll = plant.rollout_fn(pm.MjxConfig(duration=duration))
+        p = plant.default_params()
+        p = p.replace(strategies=p.strategies.replace(
+            **{k: jnp.asarray(v, jnp.float32) for k, v in strategies.items()}))
+        axes = cj.batch_axes(p, *[f"strategies.{k}" for k in strategies])
+        g = jax.tree_util.tree_map(lambda *x: jnp.asarray(x, jnp.float32),
+                                   *[plant.default_gait(step_length=c[0]) for c in cases])
+        n = len(cases)
+        col = lambda j: jnp.asarray([c[j] for c in cases], jnp.float32)
+        push = cj.Push(magnitude=col(1), direction=jnp.deg2rad(col(2)), onset=col(3),
+                       duration=jnp.full(n, 0.1, jnp.float32),
+                       height=jnp.full(n, height, jnp.float32))
+        rec = jax.jit(jax.vmap(lambda pi, gi, qi: roll(pi, gi, qi)[0],
+                               in_axes=(axes, 0, 0)))(p, g, push)
+        out = {k: np.asarray(v) for k, v in vars(rec).items()}
+    for i, c in enumerate(cases):
+        print(c, {k: round(float(v[i]), 3) for k, v in out.items()})
+    return out
+
+
+@pytest.fixture(scope="session")
+def run_mjx_cases():
+    """:func:`_run_mjx_cases`, for the module-scoped closed-loop batches."""
+    return _run_mjx_cases

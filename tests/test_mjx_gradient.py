@@ -48,28 +48,12 @@ JAXON_CASES = [  # (step length m, push N, direction deg, onset s, angular momen
 
 
 @pytest.fixture(scope="module")
-def jaxon():
-    """The JAXON-like humanoid (127 kg, 1.88 m): one batch of six 13.6 s rollouts."""
-    with jax.enable_x64(False):
-        from capjax.plants import mjx as pm
-        plant = pm.MjxPlant("jaxon")
-        roll = plant.rollout_fn(pm.MjxConfig(duration=13.6))
-        p = plant.default_params()
-        am = jnp.asarray([c[4] for c in JAXON_CASES], jnp.float32)
-        p = p.replace(strategies=p.strategies.replace(angular_momentum=am,
-                                                      fall_mode=jnp.zeros_like(am)))
-        axes = cj.batch_axes(p, "strategies.angular_momentum", "strategies.fall_mode")
-        g = jax.tree_util.tree_map(lambda *x: jnp.asarray(x, jnp.float32),
-                                   *[plant.default_gait(step_length=c[0]) for c in JAXON_CASES])
-        n = len(JAXON_CASES)
-        col = lambda j: jnp.asarray([c[j] for c in JAXON_CASES], jnp.float32)
-        push = cj.Push(magnitude=col(1), direction=jnp.deg2rad(col(2)), onset=col(3),
-                       duration=jnp.full(n, 0.1, jnp.float32), height=jnp.full(n, 1.2, jnp.float32))
-        rec = jax.jit(jax.vmap(lambda pi, gi, qi: roll(pi, gi, qi)[0], in_axes=(axes, 0, 0)))(p, g, push)
-        r = {k: np.asarray(v) for k, v in vars(rec).items()}
-    for i, c in enumerate(JAXON_CASES):
-        print(c, {k: round(float(v[i]), 3) for k, v in r.items()})
-    return r
+def jaxon(run_mjx_cases):
+    """The JAXON-like humanoid (127 kg, 1.88 m): one batch of four 13.6 s rollouts."""
+    cases = [c[:4] for c in JAXON_CASES]
+    am = [c[4] for c in JAXON_CASES]
+    return run_mjx_cases("jaxon", cases, {"angular_momentum": am, "fall_mode": [0.0] * len(am)},
+                         height=1.2)
 
 
 def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):

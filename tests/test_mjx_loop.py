@@ -5,12 +5,8 @@ spot and forward, and pushes of growing size. Tolerances: support-sole slip < 1 
 error between measured and generated ZMP in single support < 6 cm.
 """
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import capjax as cj
 
 pytestmark = pytest.mark.slow
 
@@ -26,27 +22,9 @@ CASES = [  # (step length m, push N, direction deg, onset s)
 
 
 @pytest.fixture(scope="module")
-def records():
-    with jax.enable_x64(False):
-        from capjax.plants import mjx as pm
-        plant = pm.MjxPlant("chidori")
-        roll = plant.rollout_fn(pm.MjxConfig(duration=13.6))
-        p = plant.default_params()
-        fall_mode = jnp.asarray([0.0 if i == 3 else 1.0 for i in range(len(CASES))], jnp.float32)
-        p = p.replace(strategies=p.strategies.replace(fall_mode=fall_mode))
-        axes = cj.batch_axes(p, "strategies.fall_mode")
-        g = jax.tree_util.tree_map(lambda *x: jnp.asarray(x, jnp.float32),
-                                   *[plant.default_gait(step_length=c[0]) for c in CASES])
-        n = len(CASES)
-        push = cj.Push(magnitude=jnp.asarray([c[1] for c in CASES], jnp.float32),
-                       direction=jnp.deg2rad(jnp.asarray([c[2] for c in CASES], jnp.float32)),
-                       onset=jnp.asarray([c[3] for c in CASES], jnp.float32),
-                       duration=jnp.full(n, 0.1, jnp.float32), height=jnp.ones(n, jnp.float32))
-        rec = jax.jit(jax.vmap(lambda pi, gi, qi: roll(pi, gi, qi)[0], in_axes=(axes, 0, 0)))(p, g, push)
-        out = {k: np.asarray(v) for k, v in vars(rec).items()}
-    for i, c in enumerate(CASES):
-        print(c, {k: round(float(v[i]), 3) for k, v in out.items()})
-    return out
+def records(run_mjx_cases):
+    fall_mode = [0.0 if i == 3 else 1.0 for i in range(len(CASES))]
+    return run_mjx_cases("chidori", CASES, {"fall_mode": fall_mode}, height=1.0)
 
 
 @pytest.mark.parametrize("i", [0, 1])

@@ -288,10 +288,10 @@ class MjxPlant:
                 sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
                 swing_target = sw.pos - corr
                 sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
-                # The foot that has just landed is held where its swing reference ended
-                # until it becomes the support foot: it carries little load in early double
-                # support, so a target at its own measured position would let it drift
-                # with the body (a heavy robot slid its landed foot by 10 cm that way).
+                # In double support both feet are held where they were when it began (the
+                # landed foot where its swing reference ended): a foot carrying little load
+                # would drift with the body if targeted at its own measured position (a
+                # heavy robot slid its landed foot by 10 cm that way).
                 ss_targets = sole_targets.at[swing_side].set(swing_target)
                 land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
                 sole_targets = jnp.where(in_ss, ss_targets,
