@@ -400,7 +400,8 @@ def _all(args, batches, devs):
     print(head, flush=True)
     last_mem = float("nan")
     for b in batches:
-        if b == "fit":
+        is_fit = b == "fit"
+        if is_fit:
             fit, limit = _fit_batch(last_mem, devs, n_dev)
             if fit is None:
                 print(f"{'fit':>8} (device memory unknown on {devs[0].platform}: skipped)")
@@ -408,15 +409,27 @@ def _all(args, batches, devs):
             print(f"largest batch that fits: {fit} ({sweep.MEMORY_FRACTION:.0%} of {limit / 2**30:.1f} GiB "
                   f"per device at {last_mem / 1024:.1f} KiB per rollout)", flush=True)
             b = fit
-        b = -(-b // n_dev) * n_dev
-        try:
-            bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs)
-            loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs)
-        except Exception as e:  # noqa: BLE001
-            msg = str(e)
-            if "RESOURCE_EXHAUSTED" not in msg and "out of memory" not in msg.lower():
-                raise
-            print(f"{b:>8} out of device memory: {msg.splitlines()[0][:120]}", flush=True)
+        # The estimate is linear in the batch, but XLA's temporaries grow faster at very
+        # large batches (H100: 22.8 KiB/rollout measured at 16384, ~42 KiB needed at 2^20):
+        # a 'fit' row that runs out of memory is retried at half the batch (3 times).
+        retries = 3 if is_fit else 0
+        while True:
+            b = -(-b // n_dev) * n_dev
+            try:
+                bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs)
+                loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs)
+                break
+            except Exception as e:  # noqa: BLE001
+                msg = str(e)
+                if "RESOURCE_EXHAUSTED" not in msg and "out of memory" not in msg.lower():
+                    raise
+                print(f"{b:>8} out of device memory: {msg.splitlines()[0][:120]}", flush=True)
+                if retries == 0 or b // 2 < n_dev:
+                    bare = None
+                    break
+                retries, b = retries - 1, b // 2
+                print(f"{'fit':>8} retrying at {b}", flush=True)
+        if bare is None:
             break
         last_mem = loop["bytes_per_rollout"]
         print(f"{b:>8} {bare['steps_per_s']:>14,.0f} {bare['compile_s']:>10.1f} "

@@ -219,6 +219,8 @@ class Robot:
     model_mass: float          # kg, sum of body masses in the MJCF
     model_height: float        # m, top of the highest geom, straight legs, soles at z = 0
     model_com_height: float    # m, COM height at qpos0
+    model_am_inertia: tuple    # kg m^2, whole-body rotational inertia about the COM at qpos0:
+                               # (pitch, roll) = (I_yy, I_xx), the ControllerParams.am_inertia order
 
     # convenience ---------------------------------------------------------------------
     def joint_index(self, name: str) -> int:
@@ -337,7 +339,7 @@ class _Spec:
 # Robot-specific defaults a spec may set: [controller] keys are ControllerParams fields
 # (tables for its nested dataclasses, e.g. [controller.stride_limits]); [loop] keys are the
 # full-body loop settings that depend on the robot's servos and inertia.
-LOOP_KEYS = ("zmp_feedback", "zmp_feedback_limit")
+LOOP_KEYS = ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain")
 
 
 def _tuning_tables(spec: "_Spec", spec_path: Path) -> tuple[dict, dict]:
@@ -601,6 +603,7 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     mujoco.mj_comPos(m, d)
     root_b = body_id[body_fields["bodies.root"]]
     model_com_height = float(d.subtree_com[root_b, 2])
+    model_am_inertia = _inertia_about_com(m, d)
     # height: straight legs (every named joint at 0), soles on the floor
     d.qpos[:] = _place_on_floor(m, np.array(m.qpos0, dtype=float), root_adr, sole_site_ids)
     mujoco.mj_kinematics(m, d)
@@ -634,5 +637,18 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
         sole_geom_ids=(_ro(sole_ids[0]), _ro(sole_ids[1])), fall_geom_ids=_ro(fall_ids),
         qpos0=_ro(qpos0, float), ctrl0=_ro(ctrl0, float), ctrl_fall=_ro(ctrl_fall, float),
         model_mass=float(m.body_mass.sum()), model_height=model_height,
-        model_com_height=model_com_height,
+        model_com_height=model_com_height, model_am_inertia=model_am_inertia,
     )
+
+
+def _inertia_about_com(m, d) -> tuple:
+    """(I_yy, I_xx) of the whole body about its COM (kg m^2), from the bodies' inertias
+    and positions in ``d`` (after mj_kinematics + mj_comPos)."""
+    com = np.asarray(d.subtree_com[0])
+    inertia = np.zeros((3, 3))
+    for b in range(1, m.nbody):
+        rot = np.asarray(d.ximat[b]).reshape(3, 3)
+        r = np.asarray(d.xipos[b]) - com
+        inertia += (rot @ np.diag(m.body_inertia[b]) @ rot.T
+                    + m.body_mass[b] * (r @ r * np.eye(3) - np.outer(r, r)))
+    return (float(inertia[1, 1]), float(inertia[0, 0]))

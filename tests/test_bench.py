@@ -50,3 +50,34 @@ def test_bench_rejects_bad_batches():
         bench._batches(ap.parse_args(["--batches", "0"]), "cpu")
     assert bench._batches(ap.parse_args([]), "cpu") == [16, 64]
     assert bench._batches(ap.parse_args([]), "gpu") == [1024, 4096, 16384, "fit"]
+
+
+def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys):
+    """The 'fit' batch comes from a linear memory estimate; XLA may need more at that size
+    (an H100 ran out at 2^20): the row is retried at half the batch, here twice."""
+    import argparse
+    import types
+
+    from capjax import sweep
+    ran = []
+
+    def closed(robot, b, duration, repeats, devs):
+        ran.append(b)
+        if b > 256:
+            raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate")
+        return dict(steps_per_s=2.0e5, compile_s=1.0, bytes_per_rollout=4096.0)
+
+    monkeypatch.setattr(sweep, "mjx_plant", lambda robot: types.SimpleNamespace(timestep=0.002))
+    monkeypatch.setattr(bench, "_solver", lambda plant: "stub")
+    monkeypatch.setattr(bench, "bench_c_mujoco", lambda *a: dict(steps_per_s=1.0e5, threads=1))
+    monkeypatch.setattr(bench, "bench_mjx_bare", lambda *a: dict(steps_per_s=4.0e5, compile_s=1.0))
+    monkeypatch.setattr(bench, "bench_mjx_closed", closed)
+    monkeypatch.setattr(bench, "_fit_batch", lambda mem, devs, n: (1024, 2.0**30))
+    monkeypatch.setattr(bench, "_lipm_table", lambda *a: None)
+    args = argparse.Namespace(duration=1.0, robot="chidori", c_batch=4, threads=1, repeats=1,
+                              sweep_cells=0)
+    bench._all(args, ["fit"], [object()])
+    out = capsys.readouterr().out
+    assert ran == [1024, 512, 256]
+    assert "largest batch that fits: 1024" in out and "retrying at 256" in out
+    assert re.search(r"^\s+256\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out

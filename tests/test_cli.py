@@ -117,3 +117,11 @@ def test_plant_option_overrides_a_specs_plant(spec_file, capsys):
     assert "simulation.dt" in err and "mjx" in err
     assert cli.main(["spec", str(spec_file), "--plant", "lipm"]) == 0
     assert sweep.load_spec(capsys.readouterr().out) == sweep.load_spec(SPEC)
+
+
+def test_python_dash_m_capjax_is_the_command():
+    import subprocess
+    import sys
+    out = subprocess.run([sys.executable, "-m", "capjax", "--help"], capture_output=True, text=True,
+                         check=True).stdout
+    assert "usage: capjax" in out and "sweep" in out

@@ -278,7 +278,9 @@ def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
     cfg = MjxConfig().for_robot(r)
     assert cfg.zmp_feedback == 2.5 and cfg.zmp_feedback_limit == 0.08  # unset: the fallback
     assert MjxConfig(zmp_feedback=1.5).for_robot(r).zmp_feedback == 1.5
-    assert MjxConfig().for_robot(robots.load_robot("jaxon")).zmp_feedback == 3.0
+    assert cfg.force_diff_gain == 0.0  # foot force difference control off unless the spec sets it
+    jaxon = MjxConfig().for_robot(robots.load_robot("jaxon"))
+    assert jaxon.zmp_feedback == 3.0 and jaxon.force_diff_gain == 0.3
 
 
 @pytest.mark.parametrize("table, match", [

@@ -33,7 +33,7 @@ from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
 from capjax.plants.lipm import Record, initial_record_fields, update_record_fields
 from capjax.push import push_force
-from capjax.wholebody import estimation as est_lib, swing as swing_lib
+from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +55,13 @@ class MjxConfig:
     ``zmp_feedback`` / ``zmp_feedback_limit`` left at None take the robot's values (its
     spec's ``[loop]`` table; else 1.0 and 0.08 m): a heavier robot on softer servos needs
     more gain.
+    force_diff_gain, force_diff_time, force_diff_limit: foot force difference control
+    (the stabiliser's load sharing between the soles): the soles' height difference dz
+    follows ``d dz/dt = force_diff_gain (dF - dF_ref) / weight - dz / force_diff_time``
+    with dF the left-minus-right normal force and dF_ref its share of the generated ZMP
+    between the soles (all on the support foot in single support); bounded by
+    ``force_diff_limit`` (m). Gain in m/s per body weight of error; 0 turns it off;
+    None: the robot's ``[loop]`` value (else 0).
     scan_unroll: control ticks unrolled per iteration of the rollout's ``lax.scan`` (a
     speed setting only: results are the same).
     """
@@ -75,6 +82,9 @@ class MjxConfig:
     zmp_feedback: float | None = None
     zmp_filter: float = 0.05
     zmp_feedback_limit: float | None = None
+    force_diff_gain: float | None = None
+    force_diff_time: float = 1.0
+    force_diff_limit: float = 0.04
     scan_unroll: int = 1
     record_trajectory: bool = False
 
@@ -83,30 +93,36 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.decimation = {self.decimation} must be >= 1")
         if not self.duration > 0:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
+        if not (self.force_diff_time > 0 and self.force_diff_limit >= 0):
+            raise ConfigError(f"MjxConfig.force_diff_time = {self.force_diff_time} must be > 0 and "
+                              f"force_diff_limit = {self.force_diff_limit} >= 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
-        for k in ("zmp_feedback", "zmp_feedback_limit"):
+        for k in ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain"):
             v = getattr(self, k)
             if v is not None and not v >= 0.0:
                 raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
 
     def for_robot(self, robot) -> "MjxConfig":
         """This config with the fields left at None set from ``robot.loop``."""
-        fallback = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08)
+        fallback = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0)
         return dataclasses.replace(self, **{
             k: float(robot.loop.get(k, d)) for k, d in fallback.items() if getattr(self, k) is None})
 
 
 def controller_params_for(robot, **overrides) -> prm.ControllerParams:
-    """Controller parameters from a robot spec: mass, COG height, sole, theta_lim, and
-    the spec's ``[controller]`` defaults (e.g. its stride limits); ``overrides`` last."""
+    """Controller parameters from a robot spec: mass, COG height, sole, theta_lim, the
+    rotational inertia of the AM posture model (the whole body's about its COM at the
+    nominal posture), and the spec's ``[controller]`` defaults (e.g. its stride limits);
+    ``overrides`` last."""
     s = robot.sole
     sole = prm.SoleGeometry(front=float(s.front), rear=float(s.back), inner=float(s.inner),
                             outer=float(s.outer))
     # T_min 0.8 s: a full-body swing foot needs time (0.56 s of single support) to reach a
     # modified landing without making the stance foot slip; the LIPM's feet are instant.
     base = prm.ControllerParams(mass=float(robot.model_mass), com_height=float(robot.model_com_height),
-                                sole=sole, theta_lim=float(robot.theta_lim), t_min=0.8)
+                                sole=sole, theta_lim=float(robot.theta_lim), t_min=0.8,
+                                am_inertia=tuple(float(i) for i in robot.model_am_inertia))
     spec = {k: (dataclasses.replace(getattr(base, k), **v) if isinstance(v, Mapping) else v)
             for k, v in robot.controller.items()}
     return dataclasses.replace(base, **{**spec, **overrides})
@@ -155,6 +171,7 @@ class LoopState:
     zmp_err2: jax.Array
     zmp_n: jax.Array
     land_pos: jax.Array
+    force_dz: jax.Array
 
 
 class MjxPlant:
@@ -217,6 +234,7 @@ class MjxPlant:
         com0 = self.com0
         sole0 = jnp.asarray(self.sole0)
         ident = jnp.eye(3)
+        weight = float(ec.weight)
 
         def rollout(params, gait, push):
             params.validate(gait)
@@ -240,7 +258,8 @@ class MjxPlant:
                             ctrl_at_fall=d0.ctrl, support_anchor=sole0[:, :2],
                             com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
                             zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
-                            zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0))
+                            zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0),
+                            force_dz=zero)
 
             def tick(carry, _):
                 ls, gs, rec = carry
@@ -296,6 +315,15 @@ class MjxPlant:
                 land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
                 sole_targets = jnp.where(in_ss, ss_targets,
                                          jnp.where(gs.fall_mode, sole_targets, land_pos))
+                # Foot force difference control: each sole's share of the weight follows
+                # the generated ZMP (its position between the soles in double support).
+                # (JAXON, 500 N pushes: 11/32 survived instead of 5/32; studies/jaxon_500n.toml)
+                share = stab_lib.left_share(cmd.zmp, e.sole_pos[:, :2], gs.landed, sup)
+                dz = stab_lib.force_difference_step(ls.force_dz, e.sole_force, share, weight,
+                                                    config.force_diff_gain, config.force_diff_time,
+                                                    config.force_diff_limit, dt)
+                dz = jnp.where(gs.fall_mode, 0.0, dz)
+                sole_targets = sole_targets.at[:, 2].add(jnp.stack([0.5 * dz, -0.5 * dz]))
                 # Angular momentum (Eq. 35) and its IK weight, blended by minimum jerk.
                 tau = momentum.torque_about_com(cmd.dcmp, params.mass)
                 l_ref = ls.l_gen + jnp.concatenate([tau, jnp.zeros(1)]) * dt
@@ -368,7 +396,7 @@ class MjxPlant:
                                 com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
                                 zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
                                 zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0),
-                                land_pos=land_pos)
+                                land_pos=land_pos, force_dz=dz)
                 gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
                 out = None
                 if config.record_trajectory:
@@ -379,7 +407,7 @@ class MjxPlant:
                                in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
                                margin=cmd.margin, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
                                root_tilt=e.root_tilt, ik_com_err=info.com_err, ik_sole_err=info.sole_pos_err,
-                               t_lift=cmd.t_lift, time_shift=cmd.time_shift)
+                               t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz)
                 return (ls1, gs_next, rec1), out
 
             (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,

@@ -4,6 +4,7 @@
 matrix ``A_G(q)``, ``integrate``/``difference`` on the floating-base configuration space.
 ``ik``: :func:`ik_step`, one control tick of LM IK with sole, COM, root-rotation,
 angular-momentum and posture tasks, joint limits and the root tilt limit.
+``stabilizer``: foot force difference control (load sharing between the soles).
 """
 
 from capjax.wholebody.ik import (
@@ -18,6 +19,7 @@ from capjax.wholebody.ik import (
     limit_tilt_rot,
     targets_at,
 )
+from capjax.wholebody.stabilizer import force_difference_step, left_share
 from capjax.wholebody.kinematics import (
     centroidal_angular_momentum,
     centroidal_momentum_matrix,
@@ -39,10 +41,12 @@ __all__ = [
     "com",
     "default_weights",
     "difference",
+    "force_difference_step",
     "forward_kinematics",
     "ik_constants",
     "ik_step",
     "integrate",
+    "left_share",
     "limit_tilt_quat",
     "limit_tilt_rot",
     "root_rotation",
