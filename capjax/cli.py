@@ -208,12 +208,6 @@ def _load(spec_arg, plant=None, default_plant=None):
     return spec
 
 
-def _plant_note(spec) -> None:
-    if spec.plant == "mjx" and spec.robot != "chidori":
-        print(f"note: push recovery in the full-body loop is tuned for 'chidori'; "
-              f"{spec.robot!r} walks but is not tuned for pushes yet", flush=True)
-
-
 def _out_dir(args, spec) -> Path:
     return args.out if args.out is not None else Path("results") / spec.name
 
@@ -310,8 +304,6 @@ def cmd_sweep(args) -> int:
     progress = not args.no_progress and writer
     ds = bd = None
     written = []
-    if writer:
-        _plant_note(spec)
     if spec.axes:
         n = spec.grid().n_cells
         say(f"sweep {spec.name!r} ({spec.plant} plant, {spec.robot}): {n} cells "
@@ -365,7 +357,6 @@ def cmd_sweep(args) -> int:
 def cmd_boundary(args) -> int:
     from capjax import plot, results, sweep
     spec = _load(args.spec, args.plant, default_plant="lipm")
-    _plant_note(spec)
     if spec.boundary is None:
         from capjax.errors import ConfigError
         raise ConfigError(f"spec {spec.name!r} has no [boundary] table")

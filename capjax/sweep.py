@@ -62,8 +62,8 @@ parameters and gait start from the robot's (``MjxPlant.default_params/default_ga
 mass, COG height, sole, posture limit, ``t_min = 0.8`` s, foot width) with the spec's
 ``[params]``/``[gait]`` on top; ``[simulation]`` takes ``duration``, ``standing_time`` and
 the other :class:`capjax.plants.mjx.MjxConfig` fields; ``dt``, if given, must equal the
-robot's physics step (2 ms); it always runs in float32. Push recovery is tuned for
-"chidori"; "jaxon" walks on the spot and forward but is not tuned for pushes yet.
+robot's physics step (2 ms); it always runs in float32. Each robot's stabiliser settings
+come from its spec's ``[loop]`` table (robots/README.md).
 
 Execution (:func:`run_sweep`): the grid is flattened to cells and cut into fixed-size
 chunks (a multiple of the device count), every chunk runs the same jitted, sharded batch

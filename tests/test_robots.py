@@ -280,7 +280,8 @@ def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
     assert MjxConfig(zmp_feedback=1.5).for_robot(r).zmp_feedback == 1.5
     assert cfg.force_diff_gain == 0.0  # foot force difference control off unless the spec sets it
     jaxon = MjxConfig().for_robot(robots.load_robot("jaxon"))
-    assert jaxon.zmp_feedback == 3.0 and jaxon.force_diff_gain == 0.3
+    assert jaxon.zmp_feedback == 3.0 and jaxon.force_diff_gain == 0.3 and jaxon.ankle_damping_gain == 3.0
+    assert cfg.ankle_damping_gain == 0.0
 
 
 @pytest.mark.parametrize("table, match", [
@@ -295,3 +296,25 @@ def test_robot_tuning_table_errors(tmp_path, table, match):
     p = _spec_copy(tmp_path, "chidori", "[bodies]", table + "[bodies]")
     with pytest.raises((RobotModelError, ConfigError), match=match):
         robots.load_robot(p)
+
+
+@pytest.mark.parametrize("robot", ["chidori", "jaxon"])
+def test_am_inertia_is_the_whole_body_inertia_about_the_com(robot):
+    """Robot.model_am_inertia (the AM posture model's inertia, controller_params_for) against
+    C MuJoCo's joint-space mass matrix: the free joint's angular block is the whole body's
+    inertia about the root origin (root frame); moved to the COM by the parallel-axis rule."""
+    import mujoco
+    from capjax.plants.mjx import controller_params_for
+    r = robots.load_robot(robot)
+    m, d = r.mj_model, mujoco.MjData(r.mj_model)
+    d.qpos[:] = r.qpos0
+    mujoco.mj_forward(m, d)
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    a, rb = r.root_dof_adr, r.body_id[r.root_body]
+    rot = d.xmat[rb].reshape(3, 3)
+    c = rot.T @ (d.subtree_com[0] - d.xpos[rb])
+    at_com = full[a + 3:a + 6, a + 3:a + 6] - m.body_mass.sum() * (c @ c * np.eye(3) - np.outer(c, c))
+    world = rot @ at_com @ rot.T
+    np.testing.assert_allclose(r.model_am_inertia, (world[1, 1], world[0, 0]), rtol=1e-9)
+    np.testing.assert_allclose(controller_params_for(r).am_inertia, r.model_am_inertia)

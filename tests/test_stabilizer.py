@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from capjax.wholebody import force_difference_step, left_share
+from capjax.wholebody import ankle_damping_step, force_difference_step, left_share, sole_tilt
 
 FEET = jnp.array([[0.0, 0.1], [0.2, -0.1]])  # left, right sole centres (m)
 
@@ -41,3 +41,23 @@ def test_force_difference_step_integrates_the_first_order_law():
                - 0.01 * (1 - dt / tau)) < 1e-9
     assert force_difference_step(0.0, force, 0.0, weight, 1e3, tau, 0.04, dt) == pytest.approx(0.04)
     assert force_difference_step(0.0, force, 1.0, weight, 1e3, tau, 0.04, dt) == pytest.approx(-0.04)
+
+
+def test_ankle_damping_tilts_the_sole_to_press_the_edge_where_the_zmp_falls_short():
+    """A commanded ZMP behind and to the left of the measured one: the sole's target
+    pitches toe up (its toe, +x, rises) and rolls its left edge (+y) down; the tilt follows
+    phi(t) = g e T (1 - exp(-t/T)) per axis and is bounded."""
+    gain, tau, dt = 3.0, 0.5, 1e-3
+    zmp, meas = jnp.array([-0.10, 0.02]), jnp.array([-0.02, 0.0])   # e = (-0.08, +0.02) m
+    step = jax.jit(lambda phi: ankle_damping_step(phi, zmp, meas, gain, tau, 1.0, dt))
+    phi = jnp.zeros(2)
+    for _ in range(300):
+        phi = step(phi)
+    decay = tau * (1 - np.exp(-0.3 / tau))
+    np.testing.assert_allclose(phi, [gain * -0.08 * decay, -gain * 0.02 * decay], rtol=2e-3)
+    rot = sole_tilt(phi)
+    np.testing.assert_allclose(rot @ rot.T, np.eye(3), atol=1e-6)
+    assert (rot @ jnp.array([1.0, 0.0, 0.0]))[2] > 0      # toe up: presses the heel
+    assert (rot @ jnp.array([0.0, 1.0, 0.0]))[2] < 0      # left edge down
+    np.testing.assert_allclose(ankle_damping_step(jnp.zeros(2), zmp, meas, 1e4, tau, 0.05, dt),
+                               [-0.05, -0.05])

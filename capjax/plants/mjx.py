@@ -9,6 +9,11 @@ Per control tick (``MjxConfig.decimation`` physics steps of the robot's timestep
    stiff position servos track the COG motion whose ground reaction is that ZMP), the
    swing foot on a re-targeting minimum-jerk path with the Eq. 42 correction, both soles
    flat, the root upright, and the angular momentum of Eq. 35 (``L_gen + tau dt``);
+   the stabiliser below the pattern generator adjusts these references so that the
+   measured ZMP follows the generated one: ZMP feedback on the COG reference, ankle
+   damping control (the support sole's orientation target, single support) and foot
+   force difference control (the soles' height difference, load sharing in double
+   support); the last two per robot (``[loop]`` in its spec; on for JAXON);
 4. whole-body Levenberg-Marquardt IK (:mod:`capjax.wholebody.ik`), warm-started from the
    previous tick, whose joint angles are the position-servo targets;
 5. in fall mode: walking stops and the joints go to the robot's fall posture by a
@@ -62,6 +67,12 @@ class MjxConfig:
     between the soles (all on the support foot in single support); bounded by
     ``force_diff_limit`` (m). Gain in m/s per body weight of error; 0 turns it off;
     None: the robot's ``[loop]`` value (else 0).
+    ankle_damping_gain, ankle_damping_time, ankle_damping_limit: ZMP (damping) control at
+    the support ankle in single support: the support sole's orientation target is tilted by
+    phi with ``d phi/dt = ankle_damping_gain (zmp - zmp_measured) - phi / ankle_damping_time``
+    (rad/(m s), s; bounded by ``ankle_damping_limit`` rad), pressing the sole's edge on the
+    side where the measured ZMP falls short; 0 turns it off; None: the robot's ``[loop]``
+    value (else 0).
     scan_unroll: control ticks unrolled per iteration of the rollout's ``lax.scan`` (a
     speed setting only: results are the same).
     """
@@ -85,6 +96,9 @@ class MjxConfig:
     force_diff_gain: float | None = None
     force_diff_time: float = 1.0
     force_diff_limit: float = 0.04
+    ankle_damping_gain: float | None = None
+    ankle_damping_time: float = 0.5
+    ankle_damping_limit: float = 0.05
     scan_unroll: int = 1
     record_trajectory: bool = False
 
@@ -96,6 +110,10 @@ class MjxConfig:
         if not (self.force_diff_time > 0 and self.force_diff_limit >= 0):
             raise ConfigError(f"MjxConfig.force_diff_time = {self.force_diff_time} must be > 0 and "
                               f"force_diff_limit = {self.force_diff_limit} >= 0")
+        if not ((self.ankle_damping_gain is None or self.ankle_damping_gain >= 0) and self.ankle_damping_time > 0 and self.ankle_damping_limit >= 0):
+            raise ConfigError(f"MjxConfig.ankle_damping_gain = {self.ankle_damping_gain} must be >= 0, "
+                              f"ankle_damping_time = {self.ankle_damping_time} > 0 and "
+                              f"ankle_damping_limit = {self.ankle_damping_limit} >= 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
         for k in ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain"):
@@ -105,7 +123,8 @@ class MjxConfig:
 
     def for_robot(self, robot) -> "MjxConfig":
         """This config with the fields left at None set from ``robot.loop``."""
-        fallback = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0)
+        fallback = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
+                        ankle_damping_gain=0.0)
         return dataclasses.replace(self, **{
             k: float(robot.loop.get(k, d)) for k, d in fallback.items() if getattr(self, k) is None})
 
@@ -172,6 +191,8 @@ class LoopState:
     zmp_n: jax.Array
     land_pos: jax.Array
     force_dz: jax.Array
+    ankle_phi: jax.Array
+    ankle_side: jax.Array
 
 
 class MjxPlant:
@@ -259,7 +280,8 @@ class MjxPlant:
                             com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
                             zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
                             zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0),
-                            force_dz=zero)
+                            force_dz=zero, ankle_phi=jnp.zeros(2, dtype),
+                            ankle_side=gs0.support)
 
             def tick(carry, _):
                 ls, gs, rec = carry
@@ -324,6 +346,17 @@ class MjxPlant:
                                                     config.force_diff_limit, dt)
                 dz = jnp.where(gs.fall_mode, 0.0, dz)
                 sole_targets = sole_targets.at[:, 2].add(jnp.stack([0.5 * dz, -0.5 * dz]))
+                # Ankle damping control in single support: tilt the support sole's target
+                # (pitch about y, roll about x) so that its measured ZMP follows the command.
+                # (in double support the tilt decays with its time constant)
+                # (and starts from zero on each new support foot)
+                phi0 = jnp.where(sup == ls.ankle_side, ls.ankle_phi, 0.0)
+                phi = stab_lib.ankle_damping_step(phi0, cmd.zmp, e.zmp,
+                                                  jnp.where(in_ss, config.ankle_damping_gain, 0.0),
+                                                  config.ankle_damping_time,
+                                                  config.ankle_damping_limit, dt)
+                sole_rot = jnp.stack([ident, ident]).at[sup].set(
+                    jnp.where(gs.fall_mode, ident, stab_lib.sole_tilt(phi)))
                 # Angular momentum (Eq. 35) and its IK weight, blended by minimum jerk.
                 tau = momentum.torque_about_com(cmd.dcmp, params.mass)
                 l_ref = ls.l_gen + jnp.concatenate([tau, jnp.zeros(1)]) * dt
@@ -332,7 +365,7 @@ class MjxPlant:
                 level = jnp.clip(ls.am_level + rate, 0.0, 1.0)
                 s = swing_lib.minjerk_blend(level)
                 w_am = config.am_weight_off + (config.am_weight_on - config.am_weight_off) * s
-                targets = ik_lib.IKTargets(sole_pos=sole_targets, sole_rot=jnp.stack([ident, ident]),
+                targets = ik_lib.IKTargets(sole_pos=sole_targets, sole_rot=sole_rot,
                                            com=com_ref, root_rot=ident, ang_mom=l_ref, dt=dt,
                                            q_ref=q0)
                 weights = ik_lib.default_weights().replace(ang_mom=w_am)
@@ -396,7 +429,8 @@ class MjxPlant:
                                 com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
                                 zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
                                 zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0),
-                                land_pos=land_pos, force_dz=dz)
+                                land_pos=land_pos, force_dz=dz, ankle_phi=phi,
+                                ankle_side=sup)
                 gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
                 out = None
                 if config.record_trajectory:
@@ -407,7 +441,7 @@ class MjxPlant:
                                in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
                                margin=cmd.margin, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
                                root_tilt=e.root_tilt, ik_com_err=info.com_err, ik_sole_err=info.sole_pos_err,
-                               t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz)
+                               t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz, ankle_phi=phi)
                 return (ls1, gs_next, rec1), out
 
             (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,

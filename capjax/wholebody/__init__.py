@@ -4,7 +4,8 @@
 matrix ``A_G(q)``, ``integrate``/``difference`` on the floating-base configuration space.
 ``ik``: :func:`ik_step`, one control tick of LM IK with sole, COM, root-rotation,
 angular-momentum and posture tasks, joint limits and the root tilt limit.
-``stabilizer``: foot force difference control (load sharing between the soles).
+``stabilizer``: ankle damping control and foot force difference control (the ZMP on the
+real contacts).
 """
 
 from capjax.wholebody.ik import (
@@ -19,7 +20,7 @@ from capjax.wholebody.ik import (
     limit_tilt_rot,
     targets_at,
 )
-from capjax.wholebody.stabilizer import force_difference_step, left_share
+from capjax.wholebody.stabilizer import ankle_damping_step, force_difference_step, left_share, sole_tilt
 from capjax.wholebody.kinematics import (
     centroidal_angular_momentum,
     centroidal_momentum_matrix,
@@ -36,6 +37,7 @@ __all__ = [
     "IKInfo",
     "IKTargets",
     "IKWeights",
+    "ankle_damping_step",
     "centroidal_angular_momentum",
     "centroidal_momentum_matrix",
     "com",
@@ -51,5 +53,6 @@ __all__ = [
     "limit_tilt_rot",
     "root_rotation",
     "site_pose",
+    "sole_tilt",
     "targets_at",
 ]

@@ -1,0 +1,72 @@
+"""The JAXON-like humanoid in the full-body loop: walking, and the paper's 500 N x 0.1 s
+pushes forward and backward with the angular-momentum strategy on and off (its own file so
+that pytest-xdist's --dist loadfile runs it beside the other closed-loop batches)."""
+
+import pytest
+
+pytestmark = pytest.mark.slow
+
+
+JAXON_CASES = [  # (step length m, push N, direction deg, onset s, angular momentum on)
+    (0.0, 0.0, 0.0, 1.3, 1.0),      # 0 on the spot
+    (0.2, 0.0, 0.0, 1.3, 1.0),      # 1 forward 2 m
+    (0.0, 500.0, 0.0, 1.384, 1.0),  # 2, 3: 500 N x 0.1 s forward on the chest (1.2 m) at
+    (0.0, 500.0, 0.0, 1.384, 0.0),  #   phase 0.4 of the first right single support
+]
+
+
+@pytest.fixture(scope="module")
+def jaxon(run_mjx_cases):
+    """The JAXON-like humanoid (127 kg, 1.88 m): one batch of four 13.6 s rollouts."""
+    cases = [c[:4] for c in JAXON_CASES]
+    am = [c[4] for c in JAXON_CASES]
+    return run_mjx_cases("jaxon", cases, {"angular_momentum": am, "fall_mode": [0.0] * len(am)},
+                         height=1.2)
+
+
+def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):
+    """Unpushed, on the spot and with 0.2 m steps (>= 2 m); slip < 1 cm, no step modified,
+    and the measured ZMP follows the generated one in single support to < 3 cm RMS (JAXON's
+    stabiliser with ankle damping: 1.0 / 1.3 cm measured; 3.2-4.8 cm without it)."""
+    r = {k: v[:2] for k, v in jaxon.items()}
+    assert not r["fell"].any() and not r["detected"].any() and not r["diverged"].any()
+    assert (r["n_steps"] >= 10).all() and (r["slip"] < 0.01).all() and (r["zmp_error"] < 0.03).all()
+    assert (r["step_shift"] < 1e-3).all() and (r["time_shortened"] < 1e-3).all()
+    assert abs(r["forward_distance"][0]) < 0.05 and r["forward_distance"][1] >= 2.0
+
+
+BACKWARD_PHASES = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75)
+
+
+@pytest.fixture(scope="module")
+def jaxon_backward(run_mjx_cases):
+    """The paper's 500 N x 0.1 s push backwards on JAXON's chest at 8 phases of the first
+    right single support (1.0-1.96 s), AM on (first 8) and off (last 8), 8 s rollouts."""
+    onsets = [1.0 + 0.96 * ph for ph in BACKWARD_PHASES]
+    cases = [(0.0, 500.0, 180.0, t) for t in onsets] * 2
+    am = [1.0] * len(onsets) + [0.0] * len(onsets)
+    return run_mjx_cases("jaxon", cases, {"angular_momentum": am, "fall_mode": [0.0] * len(am)},
+                         height=1.2, duration=8.0)
+
+
+def test_jaxon_500n_backward_survived_with_am_and_fewer_without(jaxon_backward):
+    """Sec. IV's JAXON result, backwards: over 8 push timings the robot survives more of
+    them with the angular-momentum strategy than without; with it, every push in the
+    first half of single support (phases 0.05-0.45)."""
+    r = jaxon_backward
+    ok = ~(r["fell"].astype(bool) | r["diverged"].astype(bool))
+    on, off = ok[:8], ok[8:]
+    print("AM on:", on.astype(int), "AM off:", off.astype(int))
+    assert on[:5].all()
+    assert on.sum() > off.sum()
+    assert (r["cmp_offset"][:8][on] > 0.01).all() and (r["cmp_offset"][8:] == 0.0).all()
+
+
+def test_jaxon_500n_forward_recovered_by_a_modified_step(jaxon):
+    """The paper's JAXON push (500 N x 0.1 s = 50 N s, forward, Sec. IV) at mid single
+    support is survived for 12 s after it by a modified step, with the angular-momentum
+    strategy (CMP offset used) and without it."""
+    r = jaxon
+    assert not r["fell"][2:4].any() and not r["diverged"][2:4].any()
+    assert (r["step_shift"][2:4] > 0.1).all() and (r["n_steps"][2:4] >= 10).all()
+    assert r["cmp_offset"][2] > 0.01 and r["cmp_offset"][3] == 0.0
