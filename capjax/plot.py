@@ -8,6 +8,8 @@
   position / step timing / angular momentum / fall detected) over the same plane.
 * :func:`plot_regimes` -- the strategy quantities along the push size at one onset, with
   the regime bands and their boundaries.
+* :func:`plot_outcome_polar` -- one push size over direction x onset: the outcome per
+  cell on a polar map (e.g. the 500 N JAXON study), one panel per further dimension.
 * :func:`plot_tune` -- a tuning run: loss, objective and worst margin, and the tuned
   parameters within their boxes, per iteration.
 * :func:`plot_fall_detection` -- lead time of the detection before the fall, and
@@ -33,7 +35,7 @@ from matplotlib.patches import Patch  # noqa: E402
 from capjax import results  # noqa: E402
 from capjax.sweep import STRATEGY_LABELS  # noqa: E402
 
-__all__ = ["plot_all", "plot_fall_detection", "plot_heatmaps", "plot_region",
+__all__ = ["plot_all", "plot_fall_detection", "plot_heatmaps", "plot_outcome_polar", "plot_region",
            "plot_regimes", "plot_strategy_map", "plot_tune"]
 
 FORMATS = ("png", "pdf")
@@ -260,6 +262,54 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
         fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 3),
                    bbox_to_anchor=(0.5, -0.06), frameon=False)
     fig.tight_layout()
+    return _save(fig, stem, formats)
+
+
+def plot_outcome_polar(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
+    """Outcome of a sweep of one push size over direction (angle: forward up, left to the
+    left) x onset or phase (radius), one panel per value of a further dimension (e.g. the
+    angular-momentum switch); the recovered count per panel in its title."""
+    t = next((d for d in _TIMING_DIMS if d in ds.dims), None)
+    if "direction" not in ds.dims or t is None:
+        raise ValueError("an outcome polar map needs 'direction' and 'onset' or 'phase' dimensions")
+    code = results.outcome(ds)
+    facet = _facet_dim(code, ("direction", t), prefer=tuple(d for d in code.dims
+                                                             if d not in ("direction", t)))
+    code, note = _fixed_note(code, {"direction", t, facet})
+    facets = [None] if facet is None else list(code[facet].values)
+    n = len(facets)
+    fig, axs = plt.subplots(1, n, figsize=(4.3 * n + 1.8, 4.6), subplot_kw={"projection": "polar"},
+                            squeeze=False, layout="constrained")
+    dirs = np.sort(ds["direction"].values.astype(float))
+    step = np.min(np.diff(dirs), initial=360.0)
+    th_e = np.deg2rad(np.append(dirs - step / 2, dirs[-1] + step / 2))
+    tv = np.sort(ds[t].values.astype(float))
+    r_e = np.arange(len(tv) + 1) + 1.0  # one ring per timing, earliest inside, a hole at the centre
+    cmap = ListedColormap([DIVERGED_COLOR, *OUTCOME_COLORS])
+    norm = BoundaryNorm(np.arange(-1.5, len(OUTCOME_COLORS)), cmap.N)
+    for ax, fv in zip(axs[0], facets):
+        sub = code if facet is None else code.sel({facet: fv})
+        z = sub.sortby("direction").sortby(t).transpose(t, "direction").values
+        ax.pcolormesh(th_e, r_e, z, cmap=cmap, norm=norm, shading="flat", edgecolors="white",
+                      linewidth=0.6)
+        ax.set_theta_zero_location("N")
+        ax.set_theta_direction(1)
+        ax.set_thetagrids(range(0, 360, 45), ["forward", "45°", "left", "135°", "back",
+                                              "-135°", "right", "-45°"])
+        ax.set_rgrids(r_e[:-1] + 0.5, [f"{v:g}" for v in tv], fontsize=7.5)
+        ax.set_rlim(0, r_e[-1])
+        ok = int((sub.values == 0).sum() + (sub.values == 1).sum())
+        head = _fmt(facet, fv) if facet else ""
+        ax.set_title(f"{head}\nrecovered {ok} of {int((sub.values >= 0).sum())}".strip(), pad=14)
+    present = set(np.unique(code.values))
+    h = [Patch(color=c, label=lab) for i, (c, lab) in enumerate(zip(OUTCOME_COLORS, results.OUTCOMES))
+         if i in present]
+    if -1 in present:
+        h.append(Patch(color=DIVERGED_COLOR, label="diverged (excluded)"))
+    fig.legend(handles=h, loc="outside right center", frameon=False)
+    sup = f"Outcome by push direction and {_label(ds, t)} (radius)"
+    extra = ", ".join(x for x in (_context(ds), note) if x)
+    fig.suptitle(sup + (f"\n{extra}" if extra else ""))
     return _save(fig, stem, formats)
 
 
@@ -556,6 +606,8 @@ def plot_all(ds: xr.Dataset | None, out_dir, boundary: xr.Dataset | None = None,
         return paths
     size = results.size_dim(ds)
     if size is None:
+        if "direction" in ds.dims and any(d in ds.dims for d in _TIMING_DIMS):
+            paths += plot_outcome_polar(ds, out_dir / "outcome_polar", formats)
         return paths
     if _plane_dims(ds) is not None:
         paths += plot_heatmaps(ds, out_dir, formats)
