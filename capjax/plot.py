@@ -179,6 +179,31 @@ def _rlabel_angle(th, radii, ticks) -> float:
     return float(np.rad2deg(cands[best[np.argmin(at.max(0)[best])]]))
 
 
+def _direction_axes(ax) -> None:
+    """A polar axes with push directions as angles: forward up, left to the left."""
+    ax.set_theta_zero_location("N")
+    ax.set_theta_direction(1)
+    ax.set_thetagrids(range(0, 360, 45), ["forward", "45°", "left", "135°", "back",
+                                          "-135°", "right", "-45°"])
+
+
+def _category_colors(colors=OUTCOME_COLORS):
+    """(cmap, norm) of category codes 0..len(colors)-1, with -1 (diverged) in black."""
+    cmap = ListedColormap([DIVERGED_COLOR, *colors])
+    return cmap, BoundaryNorm(np.arange(-1.5, len(colors)), cmap.N)
+
+
+def _category_legend(fig, codes, labels=results.OUTCOMES, colors=OUTCOME_COLORS,
+                     title=None) -> None:
+    """Legend (right of the figure) of the category codes present in ``codes``."""
+    present = set(np.unique(np.asarray(codes)))
+    h = [Patch(color=c, label=lab) for i, (c, lab) in enumerate(zip(colors, labels))
+         if i in present]
+    if -1 in present:
+        h.append(Patch(color=DIVERGED_COLOR, label="diverged (excluded)"))
+    fig.legend(handles=h, loc="outside right center", frameon=False, title=title)
+
+
 def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS):
     """Polar push-recovery region (largest recoverable impulse vs direction). From a grid
     with direction and push size only, the cells are drawn too (recovered / fell), so
@@ -241,11 +266,8 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
                          else _fmt(curve, cv))
             if ax is axs[0][0]:
                 handles.append(h)
-        ax.set_theta_zero_location("N")
-        ax.set_theta_direction(1)
+        _direction_axes(ax)
         ax.set_rlim(0, rmax * 1.08)
-        ax.set_thetagrids(range(0, 360, 45), ["forward", "45°", "left", "135°", "back",
-                                              "-135°", "right", "-45°"])
         ax.set_rlabel_position(_rlabel_angle(th, radii, ax.get_yticks()) if cells else -22.5)
 
         ax.tick_params(axis="y", labelsize=8)
@@ -285,28 +307,19 @@ def plot_outcome_polar(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     th_e = np.deg2rad(np.append(dirs - step / 2, dirs[-1] + step / 2))
     tv = np.sort(ds[t].values.astype(float))
     r_e = np.arange(len(tv) + 1) + 1.0  # one ring per timing, earliest inside, a hole at the centre
-    cmap = ListedColormap([DIVERGED_COLOR, *OUTCOME_COLORS])
-    norm = BoundaryNorm(np.arange(-1.5, len(OUTCOME_COLORS)), cmap.N)
+    cmap, norm = _category_colors()
     for ax, fv in zip(axs[0], facets):
         sub = code if facet is None else code.sel({facet: fv})
         z = sub.sortby("direction").sortby(t).transpose(t, "direction").values
         ax.pcolormesh(th_e, r_e, z, cmap=cmap, norm=norm, shading="flat", edgecolors="white",
                       linewidth=0.6)
-        ax.set_theta_zero_location("N")
-        ax.set_theta_direction(1)
-        ax.set_thetagrids(range(0, 360, 45), ["forward", "45°", "left", "135°", "back",
-                                              "-135°", "right", "-45°"])
+        _direction_axes(ax)
         ax.set_rgrids(r_e[:-1] + 0.5, [f"{v:g}" for v in tv], fontsize=7.5)
         ax.set_rlim(0, r_e[-1])
         ok = int((sub.values == 0).sum() + (sub.values == 1).sum())
         head = _fmt(facet, fv) if facet else ""
         ax.set_title(f"{head}\nrecovered {ok} of {int((sub.values >= 0).sum())}".strip(), pad=14)
-    present = set(np.unique(code.values))
-    h = [Patch(color=c, label=lab) for i, (c, lab) in enumerate(zip(OUTCOME_COLORS, results.OUTCOMES))
-         if i in present]
-    if -1 in present:
-        h.append(Patch(color=DIVERGED_COLOR, label="diverged (excluded)"))
-    fig.legend(handles=h, loc="outside right center", frameon=False)
+    _category_legend(fig, code.values)
     sup = f"Outcome by push direction and {_label(ds, t)} (radius)"
     extra = ", ".join(x for x in (_context(ds), note) if x)
     fig.suptitle(sup + (f"\n{extra}" if extra else ""))
@@ -395,19 +408,13 @@ def plot_heatmaps(ds: xr.Dataset, out_dir, formats=FORMATS) -> list[Path]:
     paths = _plane_figure(ds, margin, draw_margin, out_dir / "heatmap_margin",
                           "Capturability margin", formats, cbar_margin)
 
-    cmap = ListedColormap([DIVERGED_COLOR, *OUTCOME_COLORS])
-    norm = BoundaryNorm(np.arange(-1.5, len(OUTCOME_COLORS)), cmap.N)
+    cmap, norm = _category_colors()
 
     def draw_outcome(ax, xe, ye, z):
         return ax.pcolormesh(xe, ye, z, cmap=cmap, norm=norm, shading="flat")
 
-    def legend(fig, axs, m, labels=results.OUTCOMES, colors=OUTCOME_COLORS):
-        present = set(np.unique(results.outcome(ds).values))
-        h = [Patch(color=c, label=l) for i, (c, l) in enumerate(zip(colors, labels))
-             if i in present]
-        if -1 in present:
-            h.append(Patch(color=DIVERGED_COLOR, label="diverged (excluded)"))
-        fig.legend(handles=h, loc="outside right center", frameon=False)
+    def legend(fig, axs, m):
+        _category_legend(fig, results.outcome(ds).values)
 
     paths += _plane_figure(ds, results.outcome, draw_outcome, out_dir / "heatmap_outcome",
                            "Outcome", formats, legend)
@@ -416,21 +423,15 @@ def plot_heatmaps(ds: xr.Dataset, out_dir, formats=FORMATS) -> list[Path]:
 
 def plot_strategy_map(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     """Which strategy each push needed (highest of the controller's order)."""
-    cmap = ListedColormap([DIVERGED_COLOR, *STRATEGY_COLORS])
-    norm = BoundaryNorm(np.arange(-1.5, len(STRATEGY_COLORS)), cmap.N)
+    cmap, norm = _category_colors(STRATEGY_COLORS)
     cat = results.strategy_used(ds)
 
     def draw(ax, xe, ye, z):
         return ax.pcolormesh(xe, ye, z, cmap=cmap, norm=norm, shading="flat")
 
     def legend(fig, axs, m):
-        present = set(np.unique(cat.values))
-        h = [Patch(color=c, label=l) for i, (c, l) in
-             enumerate(zip(STRATEGY_COLORS, results.STRATEGY_CATEGORIES)) if i in present]
-        if -1 in present:
-            h.append(Patch(color=DIVERGED_COLOR, label="diverged (excluded)"))
-        fig.legend(handles=h, loc="outside right center", frameon=False,
-                   title="strategy needed")
+        _category_legend(fig, cat.values, results.STRATEGY_CATEGORIES, STRATEGY_COLORS,
+                         title="strategy needed")
 
     return _plane_figure(ds, results.strategy_used, draw, stem,
                          "Strategy the controller needed", formats, legend)

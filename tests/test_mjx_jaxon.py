@@ -15,13 +15,16 @@ JAXON_CASES = [  # (step length m, push N, direction deg, onset s, angular momen
 ]
 
 
+def _jaxon_batch(run_mjx_cases, cases, am, **kw):
+    """One batch of JAXON rollouts, pushes on the chest (1.2 m), fall mode off."""
+    return run_mjx_cases("jaxon", cases, {"angular_momentum": am, "fall_mode": [0.0] * len(am)},
+                         height=1.2, **kw)
+
+
 @pytest.fixture(scope="module")
 def jaxon(run_mjx_cases):
     """The JAXON-like humanoid (127 kg, 1.88 m): one batch of four 13.6 s rollouts."""
-    cases = [c[:4] for c in JAXON_CASES]
-    am = [c[4] for c in JAXON_CASES]
-    return run_mjx_cases("jaxon", cases, {"angular_momentum": am, "fall_mode": [0.0] * len(am)},
-                         height=1.2)
+    return _jaxon_batch(run_mjx_cases, [c[:4] for c in JAXON_CASES], [c[4] for c in JAXON_CASES])
 
 
 def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):
@@ -45,8 +48,7 @@ def jaxon_backward(run_mjx_cases):
     onsets = [1.0 + 0.96 * ph for ph in BACKWARD_PHASES]
     cases = [(0.0, 500.0, 180.0, t) for t in onsets] * 2
     am = [1.0] * len(onsets) + [0.0] * len(onsets)
-    return run_mjx_cases("jaxon", cases, {"angular_momentum": am, "fall_mode": [0.0] * len(am)},
-                         height=1.2, duration=8.0)
+    return _jaxon_batch(run_mjx_cases, cases, am, duration=8.0)
 
 
 def test_jaxon_500n_backward_survived_with_am_and_fewer_without(jaxon_backward):

@@ -8,10 +8,12 @@ from capjax import plot, results, sweep
 SIM = {"dt": 0.01, "duration": 3.0}
 
 
-def synthetic(axes, boundary=None):
+def synthetic(axes, boundary=None, push=None):
     """A sweep Dataset with plausible records: strategies engage in order with the
-    impulse, falls above a direction/phase dependent threshold, a few diverged cells."""
-    raw = {"name": "synthetic", "simulation": SIM, "push": {"duration": 0.1}, "axes": axes}
+    impulse, falls above a direction/phase dependent threshold, a few diverged cells.
+    ``push``: further [push] settings (e.g. a fixed impulse when no axis sweeps it)."""
+    raw = {"name": "synthetic", "simulation": SIM, "push": {"duration": 0.1, **(push or {})},
+           "axes": axes}
     spec = sweep.load_spec(raw)
     grid = spec.grid()
     _, push = grid.inputs(np.arange(grid.n_cells))
@@ -102,21 +104,10 @@ def test_regime_boundaries_are_runs():
 
 def test_outcome_polar_map_of_a_one_size_sweep(tmp_path):
     """The JAXON 500 N study's shape: one push size over direction x phase x AM switch."""
-    raw = {"direction": {"start": -180.0, "stop": 135.0, "num": 8},
-           "phase": {"values": [0.1, 0.4, 0.7, 0.95]},
-           "strategies.angular_momentum": {"values": [1.0, 0.0]}}
-    spec_push = {"duration": 0.1, "impulse": 50.0}
-    spec = sweep.load_spec({"name": "one_size", "simulation": SIM, "push": spec_push, "axes": raw})
-    grid = spec.grid()
-    _, push = grid.inputs(np.arange(grid.n_cells))
-    fell = (np.cos(push.direction) < 0).reshape(grid.shape)   # every backward push falls
-    zeros = np.zeros(grid.shape, np.float32)
-    data = {k: zeros for k in ("t_fall", "t_detect", "margin", "zmp_saturation", "step_shift",
-                               "time_shortened", "time_extended", "cmp_offset", "theta_max",
-                               "lead_time")}
-    data.update(fell=fell, detected=fell, diverged=np.zeros(grid.shape, bool),
-                n_steps=np.full(grid.shape, 3, np.int32))
-    ds = results.build_dataset(spec, grid, data, {"compile_time_s": 1.0, "run_time_s": 1.0})
+    ds = synthetic({"direction": {"start": -180.0, "stop": 135.0, "num": 8},
+                    "phase": {"values": [0.1, 0.4, 0.7, 0.95]},
+                    "strategies.angular_momentum": {"values": [1.0, 0.0]}}, push={"impulse": 50.0})
+    assert ds["fell"].any() and not ds["fell"].all()
     paths = plot.plot_all(ds, tmp_path)
     _check(paths, "outcome_polar")
     assert {p.stem for p in paths} == {"outcome_polar"}

@@ -282,6 +282,8 @@ def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
     jaxon = MjxConfig().for_robot(robots.load_robot("jaxon"))
     assert jaxon.zmp_feedback == 3.0 and jaxon.force_diff_gain == 0.3 and jaxon.ankle_damping_gain == 3.0
     assert cfg.ankle_damping_gain == 0.0
+    from capjax.plants.mjx import ROBOT_LOOP_DEFAULTS
+    assert set(ROBOT_LOOP_DEFAULTS) == set(robots.LOOP_KEYS)  # every spec key has a default
 
 
 @pytest.mark.parametrize("table, match", [

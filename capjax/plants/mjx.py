@@ -41,6 +41,12 @@ from capjax.push import push_force
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
 
 
+#: MjxConfig fields that a robot's spec may set (its ``[loop]`` table, robots.LOOP_KEYS):
+#: the value used where neither the config nor the spec gives one.
+ROBOT_LOOP_DEFAULTS = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
+                           ankle_damping_gain=0.0)
+
+
 @dataclasses.dataclass(frozen=True)
 class MjxConfig:
     """Static settings of a full-body rollout.
@@ -107,26 +113,25 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.decimation = {self.decimation} must be >= 1")
         if not self.duration > 0:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
-        if not (self.force_diff_time > 0 and self.force_diff_limit >= 0):
-            raise ConfigError(f"MjxConfig.force_diff_time = {self.force_diff_time} must be > 0 and "
-                              f"force_diff_limit = {self.force_diff_limit} >= 0")
-        if not ((self.ankle_damping_gain is None or self.ankle_damping_gain >= 0) and self.ankle_damping_time > 0 and self.ankle_damping_limit >= 0):
-            raise ConfigError(f"MjxConfig.ankle_damping_gain = {self.ankle_damping_gain} must be >= 0, "
-                              f"ankle_damping_time = {self.ankle_damping_time} > 0 and "
-                              f"ankle_damping_limit = {self.ankle_damping_limit} >= 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
-        for k in ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain"):
+        for k in ("force_diff_time", "ankle_damping_time"):
+            if not getattr(self, k) > 0.0:
+                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be > 0")
+        for k in ("force_diff_limit", "ankle_damping_limit"):
+            if not getattr(self, k) >= 0.0:
+                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be >= 0")
+        for k in ROBOT_LOOP_DEFAULTS:
             v = getattr(self, k)
             if v is not None and not v >= 0.0:
                 raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
 
     def for_robot(self, robot) -> "MjxConfig":
-        """This config with the fields left at None set from ``robot.loop``."""
-        fallback = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
-                        ankle_damping_gain=0.0)
+        """This config with the fields left at None set from ``robot.loop`` (else
+        :data:`ROBOT_LOOP_DEFAULTS`)."""
         return dataclasses.replace(self, **{
-            k: float(robot.loop.get(k, d)) for k, d in fallback.items() if getattr(self, k) is None})
+            k: float(robot.loop.get(k, d)) for k, d in ROBOT_LOOP_DEFAULTS.items()
+            if getattr(self, k) is None})
 
 
 def controller_params_for(robot, **overrides) -> prm.ControllerParams:
@@ -339,7 +344,6 @@ class MjxPlant:
                                          jnp.where(gs.fall_mode, sole_targets, land_pos))
                 # Foot force difference control: each sole's share of the weight follows
                 # the generated ZMP (its position between the soles in double support).
-                # (JAXON, 500 N pushes: 11/32 survived instead of 5/32; studies/jaxon_500n.toml)
                 share = stab_lib.left_share(cmd.zmp, e.sole_pos[:, :2], gs.landed, sup)
                 dz = stab_lib.force_difference_step(ls.force_dz, e.sole_force, share, weight,
                                                     config.force_diff_gain, config.force_diff_time,
@@ -347,9 +351,8 @@ class MjxPlant:
                 dz = jnp.where(gs.fall_mode, 0.0, dz)
                 sole_targets = sole_targets.at[:, 2].add(jnp.stack([0.5 * dz, -0.5 * dz]))
                 # Ankle damping control in single support: tilt the support sole's target
-                # (pitch about y, roll about x) so that its measured ZMP follows the command.
-                # (in double support the tilt decays with its time constant)
-                # (and starts from zero on each new support foot)
+                # (pitch about y, roll about x) so that its measured ZMP follows the command;
+                # in double support the tilt decays, and each new support foot starts flat.
                 phi0 = jnp.where(sup == ls.ankle_side, ls.ankle_phi, 0.0)
                 phi = stab_lib.ankle_damping_step(phi0, cmd.zmp, e.zmp,
                                                   jnp.where(in_ss, config.ankle_damping_gain, 0.0),
