@@ -85,10 +85,10 @@ def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None) -> dict:
     return r
 
 
-def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solver=None) -> dict:
-    """Bare MJX physics (no controller) of ``batch`` worlds holding the nominal posture
-    under their position servos (joints perturbed by 0.01 rad so the worlds differ),
-    sharded over ``devices``: dict(compile_s, run_s, steps_per_s, bytes_per_rollout)."""
+def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
+    """``(roll, worlds)``: ``batch`` bare MJX worlds (no controller) holding the nominal
+    posture under their position servos (joints perturbed by 0.01 rad so the worlds
+    differ), sharded over ``devices``, and ``roll(worlds)`` stepping them ``n_steps`` times."""
     import jax
     import jax.numpy as jnp
     import mujoco
@@ -114,7 +114,17 @@ def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solv
             return jax.vmap(lambda di: mjx.step(mx, di))(x), None
         return jax.lax.scan(body, dxb, None, length=n_steps)[0]
 
-    r = _time_compiled(jax.jit(roll), batched, repeats, mesh.size, batch)
+    return roll, batched
+
+
+def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solver=None) -> dict:
+    """Bare MJX physics of :func:`bare_rollout`: dict(compile_s, run_s, steps_per_s,
+    bytes_per_rollout)."""
+    import jax
+    from capjax import parallel
+    roll, batched = bare_rollout(robot_name, batch, n_steps, devices, solver)
+    n_dev = parallel.batch_mesh(devices).size
+    r = _time_compiled(jax.jit(roll), batched, repeats, n_dev, batch)
     r["steps_per_s"] = batch * n_steps / r["run_s"]
     return r
 
@@ -266,11 +276,15 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
 # ---- command line ---------------------------------------------------------------------------
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument("--plant", choices=["all", "lipm", "mjx", "mjx-bare", "c-mujoco"],
+    ap.add_argument("--plant", choices=["all", "lipm", "mjx", "mjx-bare", "c-mujoco", "profile",
+                                        "profile-loop"],
                     default="all",
                     help="all (default): every figure side by side; lipm: controller + LIPM "
                          "plant; mjx: controller + IK + MJX closed loop; mjx-bare: MJX physics "
-                         "alone; c-mujoco: C MuJoCo rollout on every core")
+                         "alone; c-mujoco: C MuJoCo rollout on every core; profile: a device "
+                         "trace of bare MJX (--steps, default 20) with the kernel time per MJX "
+                         "function; profile-loop: the same of the closed loop (--duration, "
+                         "default 0.1 s)")
     ap.add_argument("--robot", default="chidori", help="robot for the physics benchmarks")
     ap.add_argument("--batches", nargs="+", default=None, metavar="B",
                     help="batch sizes; 'fit' = the largest the device memory holds (from the "
@@ -344,6 +358,9 @@ def run(args) -> None:
     if args.plant == "all":
         _all(args, batches, devs)
         return
+    if args.plant.startswith("profile"):
+        _profile(args, batches, devs)
+        return
     duration = args.duration or 1.0
     print(f"{'batch':>8} {'compile s':>10} {'run s':>8} {'steps/s':>14} {'KiB/rollout':>12}")
     for b in batches:
@@ -359,6 +376,25 @@ def run(args) -> None:
                      **bench_c_mujoco(args.robot, b, _n_steps(args, duration), args.threads))
         print(f"{b:>8} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} {r['steps_per_s']:>14,.0f} "
               f"{r['bytes_per_rollout'] / 1024:>12.1f}", flush=True)
+
+
+def _profile(args, batches, devs):
+    from capjax import profile
+    n_dev = len(devs)
+    for b in batches:
+        if b == "fit":
+            continue
+        b = -(-b // n_dev) * n_dev
+        if args.plant == "profile":
+            n = args.steps or 20
+            r = profile.profile_mjx_bare(args.robot, b, n, devs)
+            title = f"bare MJX, {args.robot}, batch {b} x {n} steps"
+        else:
+            duration = args.duration or 0.1
+            r = profile.profile_mjx_closed(args.robot, b, duration, devs)
+            title = f"closed loop (controller + IK + MJX), {args.robot}, batch {b} x {duration:g} s"
+        print(profile.format_profile(r, f"{title}: {r['steps_per_s']:,.0f} steps/s while traced"),
+              flush=True)
 
 
 def _n_steps(args, duration):

@@ -81,3 +81,70 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     assert ran == [1024, 512, 256]
     assert "largest batch that fits: 1024" in out and "retrying at 256" in out
     assert re.search(r"^\s+256\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out
+
+
+_HLO = '''HloModule jit_roll
+
+FileNames
+1 "/x/capjax/bench.py"
+2 "/x/mujoco/mjx/_src/forward.py"
+3 "/x/mujoco/mjx/_src/solver.py"
+
+FunctionNames
+1 "roll"
+2 "forward"
+3 "named_scope.<locals>.wrapper"
+4 "solve"
+5 "_linesearch"
+
+FileLocations
+1 {file_name_id=1 function_name_id=1 line=10 end_line=10 column=1 end_column=2}
+2 {file_name_id=2 function_name_id=2 line=20 end_line=20 column=1 end_column=2}
+3 {file_name_id=2 function_name_id=3 line=30 end_line=30 column=1 end_column=2}
+4 {file_name_id=3 function_name_id=4 line=40 end_line=40 column=1 end_column=2}
+5 {file_name_id=3 function_name_id=5 line=50 end_line=50 column=1 end_column=2}
+
+StackFrames
+1 {file_location_id=1 parent_frame_id=1}
+2 {file_location_id=2 parent_frame_id=2}
+3 {file_location_id=3 parent_frame_id=3}
+4 {file_location_id=4 parent_frame_id=4}
+5 {file_location_id=5 parent_frame_id=5}
+
+ENTRY %main {
+  %fusion.7 = f32[4]{0} fusion(%p), kind=kLoop, metadata={op_name="jit(roll)/while/body/vmap(step)/forward/solve/while/body/mul" stack_frame_id=5}
+  %dot.2 = f32[4]{0} dot(%p, %q), metadata={op_name="jit(roll)/while/body/mul" stack_frame_id=1}
+  ROOT %copy.1 = f32[4]{0} copy(%fusion.7)
+}
+'''
+
+
+def test_profile_charges_instructions_to_mjx_functions():
+    """The HLO text's stack tables (parent ids printed one above) name the MJX function a
+    pipeline stage called: a line-search kernel is charged to forward/solve."""
+    from capjax import profile
+    meta = profile.hlo_metadata(_HLO)
+    assert meta["fusion.7"] == ("jit(roll)/while/body/vmap(step)/forward/solve/while/body/mul",
+                                "forward/solve")
+    assert meta["dot.2"] == ("jit(roll)/while/body/mul", "capjax bench.py")
+    assert "copy.1" not in meta  # no metadata
+    assert profile.stage_of(meta["fusion.7"][0]) == "solve"
+    assert profile.stage_of("jit(f)/vmap(step)/forward/fwd_position/add") == "fwd_position"
+    assert profile._union_ns([(0, 10), (5, 12), (20, 25)]) == pytest.approx(17)
+
+
+def test_bench_profile_prints_kernel_shares(capsys):
+    """A real trace of two bare MJX worlds on the CPU: every stage of the step shows up and
+    the shares are of measured kernel time."""
+    assert cli.main(["bench", "--plant", "profile", "--batches", "2", "--steps", "2"]) == 0
+    out = capsys.readouterr().out
+    m = re.search(r"bare MJX, chidori, batch 2 x 2 steps: ([\d,]+) steps/s while traced\n"
+                  r"\s+wall ([\d.]+) ms, kernels ([\d.]+) ms \((\d+) launches\)", out)
+    assert m, out
+    assert _num(m.group(1)) > 0 and float(m.group(3)) > 0 and int(m.group(4)) > 100
+    shares = dict((k, float(v)) for k, v in re.findall(
+        r"^\s{4}(\S+)\s+[\d.]+ ms\s+([\d.]+)%$", out, re.M))
+    for part in ("forward/solve", "fwd_position/kinematics", "fwd_position/collision",
+                 "fwd_position/make_constraint"):
+        assert shares.get(part, 0) > 0, (part, out)
+    assert sum(shares.values()) == pytest.approx(100, abs=2)
