@@ -308,6 +308,17 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                     help="pushes of the timed full-body sweep (--plant all; 0: skip it)")
     ap.add_argument("--sweep-duration", type=float, default=4.0,
                     help="rollout length of the timed sweep (s)")
+    ap.add_argument("--sensors", action="store_true",
+                    help="evaluate the robot's sensors (IMU) in every physics benchmark (off by "
+                         "default, as in sweeps: nothing reads them; see SolverSettings.sensors)")
+
+
+def _solver_of(args):
+    """The robots.SolverSettings of the physics benchmarks (None: the robot's defaults)."""
+    if not getattr(args, "sensors", False):
+        return None
+    from capjax import robots
+    return robots.SolverSettings(sensors=True)
 
 
 def _batches(args, platform):
@@ -368,12 +379,14 @@ def run(args) -> None:
             continue
         b = -(-b // n_dev) * n_dev
         if args.plant == "mjx":
-            r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs)
+            r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, _solver_of(args))
         elif args.plant == "mjx-bare":
-            r = bench_mjx_bare(args.robot, b, _n_steps(args, duration), args.repeats, devs)
+            r = bench_mjx_bare(args.robot, b, _n_steps(args, duration), args.repeats, devs,
+                               _solver_of(args))
         else:
             r = dict(compile_s=0.0, bytes_per_rollout=float("nan"),
-                     **bench_c_mujoco(args.robot, b, _n_steps(args, duration), args.threads))
+                     **bench_c_mujoco(args.robot, b, _n_steps(args, duration), args.threads,
+                                        _solver_of(args)))
         print(f"{b:>8} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} {r['steps_per_s']:>14,.0f} "
               f"{r['bytes_per_rollout'] / 1024:>12.1f}", flush=True)
 
@@ -387,11 +400,11 @@ def _profile(args, batches, devs):
         b = -(-b // n_dev) * n_dev
         if args.plant == "profile":
             n = args.steps or 20
-            r = profile.profile_mjx_bare(args.robot, b, n, devs)
+            r = profile.profile_mjx_bare(args.robot, b, n, devs, _solver_of(args))
             title = f"bare MJX, {args.robot}, batch {b} x {n} steps"
         else:
             duration = args.duration or 0.1
-            r = profile.profile_mjx_closed(args.robot, b, duration, devs)
+            r = profile.profile_mjx_closed(args.robot, b, duration, devs, _solver_of(args))
             title = f"closed loop (controller + IK + MJX), {args.robot}, batch {b} x {duration:g} s"
         print(profile.format_profile(r, f"{title}: {r['steps_per_s']:,.0f} steps/s while traced"),
               flush=True)
@@ -423,9 +436,10 @@ def _all(args, batches, devs):
     n_dev = len(devs)
     duration = args.duration or 1.0
     from capjax import sweep
-    plant = sweep.mjx_plant(args.robot)
+    solver = _solver_of(args)
+    plant = sweep.mjx_plant(args.robot, solver)
     n_steps = int(round(duration / plant.timestep))
-    c = bench_c_mujoco(args.robot, args.c_batch, n_steps, args.threads)
+    c = bench_c_mujoco(args.robot, args.c_batch, n_steps, args.threads, solver)
     print(f"C MuJoCo bare physics ({args.robot}, mujoco.rollout, {c['threads']} threads, "
           f"{args.c_batch} worlds x {n_steps} steps): {c['steps_per_s']:,.0f} steps/s", flush=True)
     print(f"MJX ({args.robot}, {duration:g} s rollouts = {n_steps} physics steps of "
@@ -452,8 +466,8 @@ def _all(args, batches, devs):
         while True:
             b = -(-b // n_dev) * n_dev
             try:
-                bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs)
-                loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs)
+                bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs, solver)
+                loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver)
                 break
             except Exception as e:  # noqa: BLE001
                 msg = str(e)
@@ -489,7 +503,8 @@ def _solver(plant):
     import mujoco
     solver = {int(mujoco.mjtSolver.mjSOL_NEWTON): "newton", int(mujoco.mjtSolver.mjSOL_CG): "cg",
               int(mujoco.mjtSolver.mjSOL_PGS): "pgs"}.get(int(o.solver), str(o.solver))
-    return f"{solver}, {o.iterations} iterations, {o.ls_iterations} line-search"
+    sensors = "off" if int(o.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_SENSOR) else "on"
+    return f"{solver}, {o.iterations} iterations, {o.ls_iterations} line-search, sensors {sensors}"
 
 
 def main(argv=None) -> None:

@@ -84,6 +84,11 @@ class SolverSettings:
         integrator: ``"implicitfast"`` (default; needed for stiff position servos with
             high ``kv``, which are unstable under Euler when ``kv*dt/M_ii >= 2``),
             ``"euler"``, ``"rk4"`` or ``"implicit"`` (C-only).
+        sensors: evaluate the MJCF's sensors (the IMU). Off by default: nothing in capjax
+            reads ``sensordata`` (the estimator uses contact forces and kinematics), and the
+            accelerometer costs MJX a post-constraint RNE pass every step (``capjax bench
+            --plant profile`` shows its share). Off sets ``mjDSBL_SENSOR``, so C MuJoCo
+            and MJX skip the same work and ``sensordata`` stays zero.
     """
 
     timestep: float = 0.002
@@ -91,6 +96,7 @@ class SolverSettings:
     ls_iterations: int = 8
     solver: str = "newton"
     integrator: str = "implicitfast"
+    sensors: bool = False
 
     def __post_init__(self) -> None:
         if not self.timestep > 0.0:
@@ -114,6 +120,8 @@ class SolverSettings:
         m.opt.ls_iterations = self.ls_iterations
         m.opt.solver = int(_SOLVERS[self.solver.lower()])
         m.opt.integrator = int(_INTEGRATORS[self.integrator.lower()])
+        bit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        m.opt.disableflags = (int(m.opt.disableflags) & ~bit) | (0 if self.sensors else bit)
 
 
 # --------------------------------------------------------------------------------------

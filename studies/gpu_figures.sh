@@ -45,6 +45,9 @@ case "${1:-1}" in
   run 60 python3 -m capjax sweep studies/sweep_10k_mjx.toml --plant lipm --out "$OUT/lipm10k" \
       --no-progress --no-plots
   run 100 python3 -m capjax bench --plant profile --batches 16384 --steps 20
+  # the sensor lever: bare MJX with the IMU evaluated (the old default) against without
+  run 80 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0 --sensors
+  run 80 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0
   run 130 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1
   run 200 python3 -m capjax bench --robot jaxon --batches 4096 --duration 1.0 --repeats 1 \
       --sweep-cells 0

@@ -61,13 +61,14 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     from capjax import sweep
     ran = []
 
-    def closed(robot, b, duration, repeats, devs):
+    def closed(robot, b, duration, repeats, devs, solver=None):
         ran.append(b)
         if b > 256:
             raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate")
         return dict(steps_per_s=2.0e5, compile_s=1.0, bytes_per_rollout=4096.0)
 
-    monkeypatch.setattr(sweep, "mjx_plant", lambda robot: types.SimpleNamespace(timestep=0.002))
+    monkeypatch.setattr(sweep, "mjx_plant",
+                        lambda robot, solver=None: types.SimpleNamespace(timestep=0.002))
     monkeypatch.setattr(bench, "_solver", lambda plant: "stub")
     monkeypatch.setattr(bench, "bench_c_mujoco", lambda *a: dict(steps_per_s=1.0e5, threads=1))
     monkeypatch.setattr(bench, "bench_mjx_bare", lambda *a: dict(steps_per_s=4.0e5, compile_s=1.0))

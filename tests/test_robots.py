@@ -149,8 +149,21 @@ def test_stands_with_position_servos(robot):
     touching = {int(g) for c in d.contact[: d.ncon] for g in (c.geom1, c.geom2)}
     for ids in robot.sole_geom_ids:
         assert len(touching & set(ids.tolist())) >= 3
-    # the IMU at rest reads gravity and no rotation
+    # sensors are off by default (nothing reads them): sensordata stays zero
     a = robot.sensor_adr
+    assert not np.any(d.sensordata)
+
+
+def test_imu_reads_gravity_with_sensors_on(robot):
+    """``SolverSettings(sensors=True)``: the IMU at rest reads gravity and no rotation."""
+    r = robots.load_robot(robot.name, solver=robots.SolverSettings(sensors=True))
+    m = r.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = r.qpos0
+    d.ctrl[:] = r.ctrl0
+    for _ in range(100):
+        mujoco.mj_step(m, d)
+    a = r.sensor_adr
     assert d.sensordata[a["accelerometer"] + 2] == pytest.approx(9.81, abs=0.3)
     assert np.linalg.norm(d.sensordata[a["gyro"]: a["gyro"] + 3]) < 0.05
 
