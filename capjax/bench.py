@@ -79,7 +79,8 @@ def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None) -> dict:
     params, gait = cj.ControllerParams(), cj.GaitParams()
     mesh = parallel.batch_mesh(devices)
     pushes = parallel.shard_batch(lipm_pushes(batch), mesh)
-    fn = jax.jit(lambda p: cj.simulate_batch(params, gait, p, cfg)[0])
+    fn = jax.jit(parallel.per_device(lambda p: cj.simulate_batch(params, gait, p, cfg)[0],
+                                     mesh, (parallel.BATCHED,)))
     r = _time_compiled(fn, pushes, repeats, mesh.size, batch)
     r["steps_per_s"] = batch * cfg.n_steps / r["run_s"]
     return r
@@ -114,7 +115,7 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
             return jax.vmap(lambda di: mjx.step(mx, di))(x), None
         return jax.lax.scan(body, dxb, None, length=n_steps)[0]
 
-    return roll, batched
+    return parallel.per_device(roll, mesh, (parallel.BATCHED,)), batched
 
 
 def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solver=None) -> dict:

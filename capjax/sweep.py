@@ -1097,7 +1097,9 @@ class Runner:
         if key not in _COMPILED:
             with _precision(config):
                 t0 = time.perf_counter()
-                fn = jax.jit(_batch_fn(config))
+                fn = jax.jit(parallel.per_device(
+                    _batch_fn(config), self.mesh,
+                    (parallel.BATCHED, parallel.SHARED, parallel.BATCHED)))
                 if self.plant == "mjx":
                     self.setup_time = time.perf_counter() - t0
                 p0 = _broadcast_params(ControllerParams(), self.chunk)

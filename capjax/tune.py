@@ -223,7 +223,8 @@ class Problem:
                            parallel.shard_batch(cast(pushes), mesh),
                            parallel.shard_batch(np.asarray(weights, dtype), mesh))
         self.dtype = dtype
-        batch_fn = sw._batch_fn(s.config)
+        batch_fn = parallel.per_device(sw._batch_fn(s.config), mesh,
+                                       (parallel.BATCHED, parallel.SHARED, parallel.BATCHED))
         costs = np.array([t.cost for t in spec.params])
         paths = [t.path.split(".") for t in spec.params]
         kind, temp = spec.objective, spec.temperature

@@ -41,6 +41,7 @@ VARIANTS = {
     "iter2": (dict(iterations=2), {}),
     "iter1": (dict(iterations=1), {}),
     "ls4": (dict(ls_iterations=4), {}),
+    "iter2ls4": (dict(iterations=2, ls_iterations=4), {}),
     "cg": (dict(solver="cg"), {}),
     "ik1": ({}, dict(ik_iterations=1)),
     "decim2": ({}, dict(decimation=2)),

@@ -173,3 +173,33 @@ def test_two_hosts_equal_one_device_and_resume_on_one_host(runs):
     with xr.open_dataset(tmp / "one" / "results.nc", engine="h5netcdf") as a, \
             xr.open_dataset(tmp / "hosts_resume" / "results.nc", engine="h5netcdf") as b:
         _same(a, b)
+
+
+NO_COLLECTIVES_CODE = """
+import re, sys
+import jax
+from capjax import bench, sweep
+assert len(jax.devices()) == 2
+roll, worlds = bench.bare_rollout("chidori", 4, 2)
+with jax.enable_x64(False):
+    bare = jax.jit(roll).lower(worlds).compile().as_text()
+spec = sweep.load_spec({"name": "c", "robot": "chidori", "simulation": {"duration": 0.5},
+                        "axes": {"impulse": {"values": [1.0, 2.0]}}})
+lipm = sweep.Runner(spec.config, 4).compiled.as_text()
+pat = r"\\b(all-reduce|all-gather|all-to-all|collective-permute|reduce-scatter)(-start)?\\("
+print(len(re.findall(pat, bare)), len(re.findall(pat, lipm)), bare.count(" while("))
+"""
+
+
+def test_sharded_rollouts_have_no_collectives():
+    """Rollouts sharded over 2 devices run per device (parallel.per_device): MJX's solver
+    loop ("while any world is unconverged") must not all-reduce its condition across
+    devices every iteration (under plain SPMD it did, and 2 CPU devices deadlocked)."""
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu")
+    r = subprocess.run([sys.executable, "-c", NO_COLLECTIVES_CODE], env=env,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    n_bare, n_lipm, n_while = map(int, r.stdout.split()[-3:])
+    assert n_while > 0  # the solver loop is there
+    assert n_bare == 0 and n_lipm == 0
