@@ -94,7 +94,9 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     import jax.numpy as jnp
     import mujoco
     from mujoco import mjx
-    from capjax import parallel, robots
+    from capjax import parallel, robots, sweep
+    mesh = parallel.batch_mesh(devices)
+    sweep.check_cpu_mjx_batch(batch // mesh.size, mesh.devices.flat[0], "batch")
     robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model
     d = mujoco.MjData(m)
@@ -103,7 +105,6 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     mujoco.mj_forward(m, d)
     mx = mjx.put_model(m)
     dx = mjx.put_data(m, d)
-    mesh = parallel.batch_mesh(devices)
     rng = np.random.default_rng(0)
     qpos = np.repeat(robot.qpos0[None], batch, 0)
     qpos[:, 7:] += rng.normal(0, 0.01, (batch, m.nq - 7))

@@ -1065,6 +1065,24 @@ def _precision(config):
     return contextlib.nullcontext()
 
 
+#: Most MJX rollouts per CPU device in one program. XLA CPU (jaxlib 0.10.2, 2 host devices
+#: on 2 cores) hangs running a vmapped ``mjx.step`` at 128 worlds per device: every thread
+#: waits on a futex and no CPU time is spent (64 run; the bare step alone hangs as well;
+#: unchanged with XNNPACK/YNN, multi-threaded Eigen, thunk runtime or while-loop flags
+#: off). A bigger batch is no faster on a CPU anyway.
+CPU_MJX_MAX_PER_DEVICE = 64
+
+
+def check_cpu_mjx_batch(per_device: int, device, field: str = "chunk") -> None:
+    """ConfigError for a full-body batch a CPU device cannot run (see
+    :data:`CPU_MJX_MAX_PER_DEVICE`)."""
+    if device.platform == "cpu" and per_device > CPU_MJX_MAX_PER_DEVICE:
+        raise ConfigError(
+            f"{field}: {per_device} full-body rollouts per CPU device; allowed 1 to "
+            f"{CPU_MJX_MAX_PER_DEVICE} (XLA CPU hangs running MJX at 128 per device): use a "
+            f"{field} of at most {CPU_MJX_MAX_PER_DEVICE} x the device count")
+
+
 def plant_of(config) -> str:
     return "mjx" if isinstance(config, MjxSweepConfig) else "lipm"
 
@@ -1089,6 +1107,8 @@ class Runner:
         if self.chunk % len(self.devices):
             raise ConfigError(f"chunk {chunk} is not a multiple of the device count "
                               f"{len(self.devices)}")
+        if self.plant == "mjx":
+            check_cpu_mjx_batch(self.chunk // len(self.devices), self.devices[0], "chunk")
         self.mesh = parallel.batch_mesh(self.devices)
         self._replicated = NamedSharding(self.mesh, PartitionSpec())
         self.dtype = np.dtype(config.dtype)

@@ -71,6 +71,17 @@ def test_bad_mjx_simulation_tables_name_the_problem(sim, needle):
         sweep.load_spec(raw(simulation=sim))
 
 
+def test_cpu_chunk_beyond_what_xla_cpu_runs_is_refused():
+    """128 full-body rollouts per CPU device hang XLA CPU: refused before compiling, with
+    the allowed range named."""
+    import jax
+    s = sweep.load_spec(SPEC)
+    n_dev = len(jax.devices())
+    with pytest.raises(ConfigError, match=r"chunk: 128 full-body rollouts per CPU device; "
+                                          r"allowed 1 to 64"):
+        sweep.Runner(s.config, 128 * n_dev)
+
+
 def test_default_studies():
     d = sweep.default_spec()
     assert d.plant == "mjx" and d.robot == "chidori" and d.grid().dims == ("direction", "impulse")
