@@ -50,10 +50,9 @@ def per_device(fn, mesh: Mesh, in_specs, out_specs=PartitionSpec(BATCH_AXIS)):
     Under plain SPMD partitioning of a vmapped rollout, every data-dependent loop inside
     it (MJX's constraint solver: "iterate while any world has not converged") gets its
     condition all-reduced across devices on every iteration: a cross-device sync per
-    solver iteration per physics step, and on a CPU with one host device per core the
-    rendezvous can deadlock (seen with 2 devices on 2 cores, 128 rollouts each). Mapped
-    per device, each device's loop stops when its own worlds converge and the program has
-    no collective at all. ``in_specs``: one PartitionSpec per argument (a prefix of its
+    solver iteration per physics step, which on several GPUs holds every device to the
+    slowest. Mapped per device, each device's loop stops when its own worlds converge and
+    the program has no collective at all. ``in_specs``: one PartitionSpec per argument (a prefix of its
     pytree), ``PartitionSpec(BATCH_AXIS)`` for batched arguments, ``PartitionSpec()`` for
     shared ones."""
     return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)

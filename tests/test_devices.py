@@ -194,7 +194,7 @@ print(len(re.findall(pat, bare)), len(re.findall(pat, lipm)), bare.count(" while
 def test_sharded_rollouts_have_no_collectives():
     """Rollouts sharded over 2 devices run per device (parallel.per_device): MJX's solver
     loop ("while any world is unconverged") must not all-reduce its condition across
-    devices every iteration (under plain SPMD it did, and 2 CPU devices deadlocked)."""
+    devices every iteration (under plain SPMD it did)."""
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
                JAX_PLATFORMS="cpu")
     r = subprocess.run([sys.executable, "-c", NO_COLLECTIVES_CODE], env=env,
