@@ -35,8 +35,8 @@ Spec format: see studies/README.md or `capjax spec`.
 Default studies (no SPEC): `capjax sweep` runs the full-body default (plant "mjx":
 CHIDORI's MJCF model in MJX, 2 ms physics step, walking on the spot; 16 push directions x
 16 impulses (0-30 N s) of 0.1 s pushes at mid right single support, 4 s rollouts;
-region.png from the grid) -> results/default, in about 3.5 minutes on a 2-core CPU, a
-third of it building and compiling. `capjax sweep --plant lipm` runs the LIPM default (24
+region.png from the grid) -> results/default, in under 2 minutes on a 2-core CPU, over
+half of it building and compiling. `capjax sweep --plant lipm` runs the LIPM default (24
 directions x 16 impulses x 2 support sides plus the bisected boundary of 3 strategy sets)
 -> results/default_lipm, in about 15 s. `capjax spec [--plant P]` prints them. Of the
 robots, "chidori" is the default; "jaxon" (its stabiliser settings in its spec's [loop]
