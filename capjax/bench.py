@@ -166,6 +166,18 @@ def physics_steps(plant, cfg) -> int:
     return int(round(cfg.duration / plant.timestep)) // cfg.mjx.decimation * cfg.mjx.decimation
 
 
+def closed_loop_args(plant, runner, batch, duration):
+    """The device arguments of :func:`closed_loop_runner`'s executable for ``batch``
+    rollouts pushed at mid-rollout (``duration / 2``; 0-600 N, 0.1 s, random directions)
+    under the plant's default parameters and gait."""
+    import jax
+    from capjax import sweep
+    pushes = lipm_pushes(batch)
+    pushes = jax.tree_util.tree_map(np.asarray, pushes.replace(onset=pushes.onset * 0 + 0.5 * duration))
+    params = sweep._broadcast_params(plant.default_params(), batch)
+    return runner._put(params, plant.default_gait(), pushes)
+
+
 def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, solver=None,
                      **config) -> dict:
     """Controller + IK + MJX closed loop: ``batch`` rollouts of ``duration`` s pushed at
@@ -175,10 +187,7 @@ def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, s
     import jax
     from capjax import sweep
     plant, cfg, runner = closed_loop_runner(robot_name, batch, duration, devices, solver, **config)
-    pushes = lipm_pushes(batch)
-    pushes = jax.tree_util.tree_map(np.asarray, pushes.replace(onset=pushes.onset * 0 + 0.5 * duration))
-    params = sweep._broadcast_params(plant.default_params(), batch)
-    args = runner._put(params, plant.default_gait(), pushes)
+    args = closed_loop_args(plant, runner, batch, duration)
     with sweep._precision(cfg):
         jax.block_until_ready(runner.compiled(*args))
         times = []
@@ -356,6 +365,7 @@ def _versions():
 
 def run(args) -> None:
     import jax
+    from capjax import parallel
     devs = jax.devices()[: args.devices] if args.devices else jax.devices()
     n_dev = len(devs)
     d = devs[0]
@@ -379,7 +389,7 @@ def run(args) -> None:
     for b in batches:
         if b == "fit":
             continue
-        b = -(-b // n_dev) * n_dev
+        b = parallel.round_up(b, n_dev)
         if args.plant == "mjx":
             r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, _solver_of(args))
         elif args.plant == "mjx-bare":
@@ -394,12 +404,12 @@ def run(args) -> None:
 
 
 def _profile(args, batches, devs):
-    from capjax import profile
+    from capjax import parallel, profile
     n_dev = len(devs)
     for b in batches:
         if b == "fit":
             continue
-        b = -(-b // n_dev) * n_dev
+        b = parallel.round_up(b, n_dev)
         if args.plant == "profile":
             n = args.steps or 20
             r = profile.profile_mjx_bare(args.robot, b, n, devs, _solver_of(args))
@@ -420,6 +430,7 @@ def _n_steps(args, duration):
 
 
 def _lipm_table(args, batches, devs):
+    from capjax import parallel
     n_dev = len(devs)
     duration = args.duration or 4.0
     print(f"LIPM plant: controller + exact LIPM, dt {args.dt} s, {duration} s rollouts "
@@ -428,7 +439,7 @@ def _lipm_table(args, batches, devs):
     for b in batches:
         if b == "fit":
             continue
-        b = -(-b // n_dev) * n_dev
+        b = parallel.round_up(b, n_dev)
         r = bench_lipm(b, duration, args.dt, args.repeats, devs)
         print(f"{b:>8} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} {r['steps_per_s']:>14,.0f} "
               f"{r['bytes_per_rollout'] / 1024:>12.2f}", flush=True)
@@ -437,7 +448,7 @@ def _lipm_table(args, batches, devs):
 def _all(args, batches, devs):
     n_dev = len(devs)
     duration = args.duration or 1.0
-    from capjax import sweep
+    from capjax import parallel, sweep
     solver = _solver_of(args)
     plant = sweep.mjx_plant(args.robot, solver)
     n_steps = int(round(duration / plant.timestep))
@@ -466,7 +477,7 @@ def _all(args, batches, devs):
         # a 'fit' row that runs out of memory is retried at half the batch (3 times).
         retries = 3 if is_fit else 0
         while True:
-            b = -(-b // n_dev) * n_dev
+            b = parallel.round_up(b, n_dev)
             try:
                 bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs, solver)
                 loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver)

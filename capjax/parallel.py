@@ -44,7 +44,11 @@ def shard_batch(tree, mesh: Mesh):
     return jax.device_put(tree, sharding)
 
 
-def per_device(fn, mesh: Mesh, in_specs, out_specs=PartitionSpec(BATCH_AXIS)):
+#: in_specs of :func:`per_device`: an argument batched over the mesh, or shared by all.
+BATCHED, SHARED = PartitionSpec(BATCH_AXIS), PartitionSpec()
+
+
+def per_device(fn, mesh: Mesh, in_specs, out_specs=BATCHED):
     """``fn`` run on each device's slice of the batch by itself (``jax.shard_map``).
 
     Under plain SPMD partitioning of a vmapped rollout, every data-dependent loop inside
@@ -52,13 +56,9 @@ def per_device(fn, mesh: Mesh, in_specs, out_specs=PartitionSpec(BATCH_AXIS)):
     condition all-reduced across devices on every iteration: a cross-device sync per
     solver iteration per physics step, which on several GPUs holds every device to the
     slowest. Mapped per device, each device's loop stops when its own worlds converge and
-    the program has no collective at all. ``in_specs``: one PartitionSpec per argument (a prefix of its
-    pytree), ``PartitionSpec(BATCH_AXIS)`` for batched arguments, ``PartitionSpec()`` for
-    shared ones."""
+    the program has no collective at all. ``in_specs``: one PartitionSpec per argument (a
+    prefix of its pytree), :data:`BATCHED` or :data:`SHARED`."""
     return jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
-
-
-BATCHED, SHARED = PartitionSpec(BATCH_AXIS), PartitionSpec()
 
 
 def round_up(n: int, multiple: int) -> int:

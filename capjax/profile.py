@@ -66,8 +66,8 @@ def _parts(tables) -> dict[int, str]:
     a pipeline stage called on the way to it (``fwd_position/collision``,
     ``forward/solve``, ...); elsewhere the innermost capjax module (``capjax ik.py``),
     else "other"."""
-    files = {k: os.path.basename(v.strip('"')) for k, v in tables.get("FileNames", {}).items()}
     paths = {k: v.strip('"') for k, v in tables.get("FileNames", {}).items()}
+    files = {k: os.path.basename(v) for k, v in paths.items()}
     funcs = {k: v.strip('"') for k, v in tables.get("FunctionNames", {}).items()}
     locs = {k: dict((a, int(b)) for a, b in _KV.findall(v))
             for k, v in tables.get("FileLocations", {}).items()}
@@ -154,8 +154,9 @@ def kernel_events(xplane_path: str):
                 op = stats.get("hlo_op")
                 if dev and op is None:
                     op = "memcpy" if "memcpy" in e.name.lower() else e.name
-                if op is not None and not (not dev and str(op).startswith(_CONTAINERS)):
-                    out.append((str(op), float(e.start_ns), float(e.duration_ns)))
+                if op is None or (not dev and str(op).startswith(_CONTAINERS)):
+                    continue
+                out.append((str(op), float(e.start_ns), float(e.duration_ns)))
     return out
 
 
@@ -170,9 +171,10 @@ def _lookup(meta, op):
 
 def profile(fn, args, hlo_text: str, repeats: int = 1):
     """Trace ``repeats`` calls of the compiled ``fn(*args)`` (already warmed up) and charge
-    each kernel's time to its stage and source file: dict(wall_s, kernel_s, busy_s,
-    n_kernels, by_stage, by_part, top) (times in s; ``top``: the 15 costliest
-    instructions as (name, stage, file, s, count))."""
+    each kernel's time to its stage and MJX function / capjax module (see
+    :func:`hlo_metadata`): dict(wall_s, kernel_s, busy_s, n_kernels, by_stage, by_part,
+    top) (times in s; ``top``: the 15 costliest instructions as (name, stage, part, s,
+    count))."""
     import jax
     meta = hlo_metadata(hlo_text)
     with tempfile.TemporaryDirectory() as tmp:
@@ -228,11 +230,7 @@ def profile_mjx_closed(robot_name: str, batch: int, duration: float = 0.2, devic
     import jax
     from capjax import bench, sweep
     plant, cfg, runner = bench.closed_loop_runner(robot_name, batch, duration, devices, solver)
-    pushes = bench.lipm_pushes(batch)
-    pushes = jax.tree_util.tree_map(
-        np.asarray, pushes.replace(onset=pushes.onset * 0 + 0.5 * duration))
-    args = runner._put(sweep._broadcast_params(plant.default_params(), batch),
-                       plant.default_gait(), pushes)
+    args = bench.closed_loop_args(plant, runner, batch, duration)
     with sweep._precision(cfg):
         jax.block_until_ready(runner.compiled(*args))
         r = profile(runner.compiled, args, runner.compiled.as_text())
