@@ -45,9 +45,15 @@ def _time_compiled(fn, args, repeats, n_dev=1, batch=1):
     """Compile ``fn`` for ``args``, warm up once, time ``repeats`` runs.
     Returns dict(compile_s, run_s (best), bytes_per_rollout)."""
     import jax
+
+    from capjax import parallel
     args = args if isinstance(args, tuple) else (args,)
     t0 = time.perf_counter()
-    compiled = fn.lower(*args).compile()
+    lowered = fn.lower(*args)
+    leaf = jax.tree_util.tree_leaves(args)[0]
+    device = next(iter(leaf.devices())) if hasattr(leaf, "devices") else jax.devices()[0]
+    parallel.check_cpu_lapack(lowered, batch // n_dev, device, "batch")
+    compiled = lowered.compile()
     t_compile = time.perf_counter() - t0
     jax.block_until_ready(compiled(*args))
     times = []
@@ -94,9 +100,8 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     import jax.numpy as jnp
     import mujoco
     from mujoco import mjx
-    from capjax import parallel, robots, sweep
+    from capjax import parallel, robots
     mesh = parallel.batch_mesh(devices)
-    sweep.check_cpu_mjx_batch(batch // mesh.size, mesh.devices.flat[0], "batch")
     robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model
     d = mujoco.MjData(m)

@@ -7,6 +7,7 @@ core (:func:`use_all_cpu_cores`, before JAX starts) lets a sharded batch use eve
 from __future__ import annotations
 
 import os
+import re
 
 import jax
 import numpy as np
@@ -63,6 +64,89 @@ def per_device(fn, mesh: Mesh, in_specs, out_specs=BATCHED):
 
 def round_up(n: int, multiple: int) -> int:
     return -(-n // multiple) * multiple
+
+
+# ---- batched LAPACK on a CPU --------------------------------------------------------------
+
+#: Work (batch x per-matrix estimate) from which jaxlib's CPU LAPACK kernels split a batch
+#: over XLA's intra-op thread pool (jaxlib 0.10.2, ``ParallelBatchMap``, read from the
+#: kernels' machine code). The kernel then blocks its pool thread until the pieces are done;
+#: when every pool thread is blocked so (two such calls at once on a 2-core machine: MJX
+#: steps and the IK factor their Hessians with ``cho_factor``), nothing runs the pieces and
+#: the program hangs for good, every thread on a futex. Below it a kernel runs its batch
+#: inline, which cannot deadlock. Reproduced without MJX by
+#: ``studies/xla_cpu_lapack_hang.py``.
+LAPACK_PARALLEL_WORK = 200_000
+
+_LAPACK_CALL = re.compile(r"@(lapack_\w+?)(?:_ffi)?\(")
+_TENSOR = re.compile(r"tensor<([0-9x]+)x[a-z]+[0-9]*>")
+
+
+def _lapack_work(target: str, shapes: list[tuple[int, ...]]) -> int:
+    """Per-matrix work as jaxlib estimates it: Cholesky n^3/3 (integer division),
+    triangular solve m*n*k (B m x n, A k x k); any other kernel m*n*max(m, n) of its
+    largest operand (no smaller than jaxlib's own estimates, so the bound stays safe)."""
+    kind = target[len("lapack_") + 1:]
+    if kind == "potrf":
+        n = shapes[0][-1]
+        return n ** 3 // 3
+    if kind == "trsm" and len(shapes) >= 2:
+        k = shapes[0][-1]
+        m, n = shapes[1][-2], shapes[1][-1]
+        return m * n * k
+    m, n = max((s[-2:] for s in shapes if len(s) >= 2), key=lambda mn: mn[0] * mn[1])
+    return m * n * max(m, n)
+
+
+def lapack_calls(hlo_text: str) -> list[tuple[str, int, int]]:
+    """``(target, batch, work per matrix)`` of every batched LAPACK custom call in a
+    lowered (StableHLO) program's text, with per-device shapes inside ``shard_map``."""
+    calls = []
+    for line in hlo_text.splitlines():
+        m = _LAPACK_CALL.search(line)
+        if m is None:
+            continue
+        sig = line[line.rfind(" : (") + 4:].split(") ->")[0]
+        shapes = [tuple(int(d) for d in t.split("x")) for t in _TENSOR.findall(sig)]
+        shapes = [s for s in shapes if len(s) >= 2]
+        if not shapes:
+            continue
+        batch = int(np.prod(shapes[0][:-2], dtype=np.int64)) if len(shapes[0]) > 2 else 1
+        calls.append((m.group(1), batch, _lapack_work(m.group(1), shapes)))
+    return calls
+
+
+def cpu_lapack_max_batch(hlo_text: str, per_device: int) -> int | None:
+    """The largest per-device batch at which none of the program's LAPACK calls reaches
+    :data:`LAPACK_PARALLEL_WORK` (so no CPU LAPACK kernel goes parallel), for a program
+    lowered at ``per_device`` rollouts per device; each call's batch is taken to scale with
+    the rollouts. None if it has no LAPACK call; 0 if a call too big cannot be shrunk so."""
+    limit = None
+    for _, batch, work in lapack_calls(hlo_text):
+        if batch % per_device:  # not batched over the rollouts: safe now or never
+            lim = per_device if batch * work < LAPACK_PARALLEL_WORK else 0
+        else:
+            lim = (LAPACK_PARALLEL_WORK - 1) // (work * (batch // per_device))
+        limit = lim if limit is None else min(limit, lim)
+    return limit
+
+
+def check_cpu_lapack(lowered, per_device: int, device, field: str) -> None:
+    """ConfigError before compiling, where a CPU program of ``per_device`` rollouts per
+    device would run a LAPACK kernel in parallel (and could hang: see
+    :data:`LAPACK_PARALLEL_WORK`). Nothing to check on an accelerator or with one core."""
+    from capjax.errors import ConfigError
+    if device.platform != "cpu" or (os.cpu_count() or 1) < 2:
+        return
+    text = lowered if isinstance(lowered, str) else lowered.as_text()
+    limit = cpu_lapack_max_batch(text, per_device)
+    if limit is not None and per_device > limit:
+        allowed = f"1 to {limit}" if limit >= 1 else "none"
+        raise ConfigError(
+            f"{field}: {per_device} full-body rollouts per CPU device; allowed {allowed} "
+            f"for this robot (beyond it jaxlib's CPU LAPACK kernels split their batch over "
+            f"the thread pool and can deadlock XLA): use a {field} of at most {limit} x the "
+            f"device count")
 
 
 # ---- several hosts (jax.distributed) ----------------------------------------------------------

@@ -1014,6 +1014,11 @@ def choose_chunk(config, n_cells: int, devices=None, *, max_chunk: int | None = 
     plant, n_dev = plant_of(config), len(devs)
     if devs[0].platform == "cpu" and max_chunk is None and memory_limit is None:
         c = effective_chunk(n_cells, None, n_dev, plant)
+        if plant == "mjx" and c // n_dev > cpu_mjx_max_per_device(config.robot):
+            c = effective_chunk(n_cells, cpu_mjx_max_per_device(config.robot) * n_dev, n_dev,
+                                plant)
+            return c, (f"chunk {c} cells (CPU default for the {plant} plant, kept within "
+                       f"what CPU LAPACK runs safely for {config.robot})")
         return c, f"chunk {c} cells (CPU default for the {plant} plant)"
     limit = memory_limit if memory_limit is not None else device_memory(devs[0])
     c = effective_chunk(n_cells, max_chunk or ACCEL_CHUNKS[plant], n_dev, plant)
@@ -1065,22 +1070,15 @@ def _precision(config):
     return contextlib.nullcontext()
 
 
-#: Most MJX rollouts per CPU device in one program. XLA CPU (jaxlib 0.10.2, 2 host devices
-#: on 2 cores) hangs running a vmapped ``mjx.step`` at 128 worlds per device: every thread
-#: waits on a futex and no CPU time is spent (64 run; the bare step alone hangs as well;
-#: unchanged with XNNPACK/YNN, multi-threaded Eigen, thunk runtime or while-loop flags
-#: off). A bigger batch is no faster on a CPU anyway.
-CPU_MJX_MAX_PER_DEVICE = 64
-
-
-def check_cpu_mjx_batch(per_device: int, device, field: str = "chunk") -> None:
-    """ConfigError for a full-body batch a CPU device cannot run (see
-    :data:`CPU_MJX_MAX_PER_DEVICE`)."""
-    if device.platform == "cpu" and per_device > CPU_MJX_MAX_PER_DEVICE:
-        raise ConfigError(
-            f"{field}: {per_device} full-body rollouts per CPU device; allowed 1 to "
-            f"{CPU_MJX_MAX_PER_DEVICE} (XLA CPU hangs running MJX at 128 per device): use a "
-            f"{field} of at most {CPU_MJX_MAX_PER_DEVICE} x the device count")
+def cpu_mjx_max_per_device(robot: str) -> int:
+    """The most full-body rollouts of ``robot`` per CPU device whose Hessian factorisations
+    (``nv x nv``, in MJX's step and in the IK) stay below the work at which jaxlib's CPU
+    LAPACK kernels go parallel (:data:`capjax.parallel.LAPACK_PARALLEL_WORK`: beyond it XLA
+    can deadlock). chidori (nv 20): 75; JAXON (nv 29): 24. The chunk a CPU sweep picks by
+    itself stays within it; the Runner checks the program itself."""
+    from capjax.parallel import LAPACK_PARALLEL_WORK
+    nv = _robot_model(robot).mj_model.nv
+    return max(1, (LAPACK_PARALLEL_WORK - 1) // (nv ** 3 // 3))
 
 
 def plant_of(config) -> str:
@@ -1107,8 +1105,6 @@ class Runner:
         if self.chunk % len(self.devices):
             raise ConfigError(f"chunk {chunk} is not a multiple of the device count "
                               f"{len(self.devices)}")
-        if self.plant == "mjx":
-            check_cpu_mjx_batch(self.chunk // len(self.devices), self.devices[0], "chunk")
         self.mesh = parallel.batch_mesh(self.devices)
         self._replicated = NamedSharding(self.mesh, PartitionSpec())
         self.dtype = np.dtype(config.dtype)
@@ -1126,7 +1122,10 @@ class Runner:
                 q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0)))
                 args = self._put(p0, GaitParams(), q0)
                 t0 = time.perf_counter()
-                _COMPILED[key] = fn.lower(*args).compile()
+                lowered = fn.lower(*args)
+                parallel.check_cpu_lapack(lowered, self.chunk // len(self.devices),
+                                          self.devices[0], "chunk")
+                _COMPILED[key] = lowered.compile()
                 self.compile_time = time.perf_counter() - t0
         self.compiled = _COMPILED[key]
 

@@ -263,6 +263,11 @@ class Problem:
                 return loss, g, aux
 
         self._fn = jax.jit(both)
+        if s.plant == "mjx":  # the JVPs batch LAPACK over the basis too: check the program
+            with sw._precision(s.config):
+                lowered = self._fn.lower(self.u0(), *self._batch)
+            parallel.check_cpu_lapack(lowered, nb // len(self.devices), self.devices[0],
+                                      "grid")
 
     _cache: dict = {}
 

@@ -203,3 +203,34 @@ def test_sharded_rollouts_have_no_collectives():
     n_bare, n_lipm, n_while = map(int, r.stdout.split()[-3:])
     assert n_while > 0  # the solver loop is there
     assert n_bare == 0 and n_lipm == 0
+
+
+def test_lapack_calls_and_the_safe_cpu_batch():
+    """The batched LAPACK calls of a lowered program, with jaxlib's work estimates
+    (Cholesky n^3/3, triangular solve m n k), and the largest batch keeping every call
+    below the work at which jaxlib splits it over the thread pool."""
+    import jax
+    import jax.numpy as jnp
+
+    from capjax import parallel
+
+    def f(a, b):
+        c = jax.scipy.linalg.cho_factor(a)
+        x = jax.scipy.linalg.cho_solve(c, b[:, None])[:, 0]          # 20 x 1 solves
+        dl = jax.jvp(jnp.linalg.cholesky, (a,), (a,))[1]             # 20 x 20 solves
+        return x, dl
+
+    f32 = jnp.float32  # (the session has x64 on)
+    a = jnp.eye(20, dtype=f32)[None].repeat(16, 0)
+    text = jax.jit(jax.vmap(f)).lower(a, jnp.ones((16, 20), f32)).as_text()
+    calls = set(parallel.lapack_calls(text))
+    assert {(t, b) for t, b, _ in calls} <= {("lapack_spotrf", 16), ("lapack_strsm", 16)}
+    assert {w for _, _, w in calls} == {20 ** 3 // 3, 20 * 1 * 20, 20 * 20 * 20}
+    # the 20 x 20 solves bind: 199,999 // 8,000
+    assert parallel.cpu_lapack_max_batch(text, 16) == 24
+    assert parallel.cpu_lapack_max_batch(jax.jit(jnp.sin).lower(a).as_text(), 16) is None
+    # a call not batched over the rollouts: fine while small, never fixable by batch
+    one = jax.jit(jnp.linalg.cholesky).lower(jnp.eye(20, dtype=f32)).as_text()
+    assert parallel.cpu_lapack_max_batch(one, 16) == 16
+    big = jax.jit(jnp.linalg.cholesky).lower(jnp.eye(100, dtype=f32)).as_text()
+    assert parallel.cpu_lapack_max_batch(big, 16) == 0

@@ -6,6 +6,8 @@ first, then resumed) and a 3-iteration bisection on that same executable. The ro
 run in float32 although the test session has x64 on (the sweep switches it off itself).
 """
 
+import os
+
 import numpy as np
 import pytest
 
@@ -71,15 +73,34 @@ def test_bad_mjx_simulation_tables_name_the_problem(sim, needle):
         sweep.load_spec(raw(simulation=sim))
 
 
-def test_cpu_chunk_beyond_what_xla_cpu_runs_is_refused():
-    """128 full-body rollouts per CPU device hang XLA CPU: refused before compiling, with
-    the allowed range named."""
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="one core: CPU LAPACK never splits")
+def test_cpu_chunk_that_would_split_lapack_is_refused():
+    """Beyond 75 chidori rollouts per CPU device the program's Hessian factorisations (20 x
+    20, MJX's and the IK's) would reach jaxlib's parallel-LAPACK work and could deadlock
+    XLA: refused after lowering, before compiling, with the allowed range named; the bound
+    read from the program equals the one a CPU sweep picks its chunk by."""
     import jax
     s = sweep.load_spec(SPEC)
     n_dev = len(jax.devices())
-    with pytest.raises(ConfigError, match=r"chunk: 128 full-body rollouts per CPU device; "
-                                          r"allowed 1 to 64"):
-        sweep.Runner(s.config, 128 * n_dev)
+    assert sweep.cpu_mjx_max_per_device("chidori") == 75
+    with pytest.raises(ConfigError, match=r"chunk: 76 full-body rollouts per CPU device; "
+                                          r"allowed 1 to 75 for this robot"):
+        sweep.Runner(s.config, 76 * n_dev)
+
+
+def test_cpu_default_chunk_stays_within_safe_lapack():
+    """JAXON (nv 29) would go parallel from 25 rollouts per device: the CPU default chunk
+    (32) shrinks to fit and says why; chidori keeps it."""
+    import dataclasses
+
+    import jax
+    one = jax.devices()[:1]
+    chidori = sweep.load_spec(SPEC).config
+    assert sweep.cpu_mjx_max_per_device("jaxon") == 24
+    c, note = sweep.choose_chunk(dataclasses.replace(chidori, robot="jaxon"), 128, one)
+    assert c <= 24 and "LAPACK" in note
+    c, note = sweep.choose_chunk(chidori, 128, one)
+    assert c == 32 and "LAPACK" not in note
 
 
 def test_default_studies():
