@@ -263,7 +263,8 @@ class Problem:
                 return loss, g, aux
 
         self._fn = jax.jit(both)
-        if s.plant == "mjx":  # the JVPs batch LAPACK over the basis too: check the program
+        if s.plant == "mjx" and self.devices[0].platform == "cpu":
+            # the JVPs batch LAPACK over the basis too: check the program itself
             with sw._precision(s.config):
                 lowered = self._fn.lower(self.u0(), *self._batch)
             parallel.check_cpu_lapack(lowered, nb // len(self.devices), self.devices[0],

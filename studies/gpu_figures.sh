@@ -5,8 +5,8 @@
 #   bash studies/gpu_figures.sh 2   # speed levers + accuracy (studies/bench_levers.py)
 #   bash studies/gpu_figures.sh 3   # more levers
 #   bash studies/gpu_figures.sh 4   # the LIPM sweep, device traces of bare MJX and the closed
-#                                   # loop at 16,384 (capjax bench --plant profile), JAXON's rates
-#   bash studies/gpu_figures.sh 5   # chidori at 65,536 and the largest batch that fits
+#                                   # loop at 16,384 (capjax bench --plant profile), the IMU's cost
+#   bash studies/gpu_figures.sh 5   # JAXON's rates; chidori at 65,536 and the largest that fits
 # Logs go to $OUT (or ./gpu_out). Needs the wheels of the device README in .whl/.
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -40,21 +40,21 @@ case "${1:-1}" in
       --variants reference iter2 ls4 cg dt3ms --out "$OUT/levers"
   ;;
 4)  # issue 4's LIPM sweep on the GPU; issue 5's profile (why loop/C stops short of 10x) and
-    # JAXON's closed-loop rate beside its bare MJX and C MuJoCo rates
+    # the sensor lever
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
   run 60 python3 -m capjax sweep studies/sweep_10k_mjx.toml --plant lipm --out "$OUT/lipm10k" \
       --no-progress --no-plots
   run 100 python3 -m capjax bench --plant profile --batches 16384 --steps 20
   # the sensor lever: bare MJX with the IMU evaluated (the old default) against without
-  run 80 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0 --sensors
-  run 80 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0
+  run 70 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0 --sensors
+  run 70 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0
   run 130 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1
+  ;;
+5)  # JAXON's rates; the largest chidori batches: 65,536, then 'fit' (halved on out of memory)
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
   run 200 python3 -m capjax bench --robot jaxon --batches 4096 --duration 1.0 --repeats 1 \
       --sweep-cells 0
-  ;;
-5)  # the largest batches: 65,536, then 'fit' (halved on running out of memory)
-  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
-  run 540 python3 studies/bench_mjx.py --batches 65536 fit --duration 1.0 --repeats 1 \
+  run 340 python3 studies/bench_mjx.py --batches 65536 fit --duration 1.0 --repeats 1 \
       --sweep-cells 0
   ;;
 esac
