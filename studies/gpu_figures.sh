@@ -46,9 +46,9 @@ case "${1:-1}" in
       --no-progress --no-plots
   run 100 python3 -m capjax bench --plant profile --batches 16384 --steps 20
   # the sensor lever: bare MJX with the IMU evaluated (the old default) against without
+  run 130 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1
   run 70 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0 --sensors
   run 70 python3 -m capjax bench --plant mjx-bare --batches 16384 --duration 1.0
-  run 130 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1
   ;;
 5)  # JAXON's rates; the largest chidori batches: 65,536, then 'fit' (halved on out of memory)
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
