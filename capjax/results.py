@@ -47,11 +47,17 @@ _INPUTS = {"push_magnitude": ("N", "push force"),
 
 # ---- provenance ---------------------------------------------------------------------------
 
+#: Other distributions that provide a package (MuJoCo's core wheel installs ``mujoco``).
+_ALSO_DISTRIBUTED_AS = {"mujoco": ("mujoco-core",)}
+
+
 def _version(pkg: str) -> str:
-    try:
-        return metadata.version(pkg)
-    except metadata.PackageNotFoundError:
-        return "not installed"
+    for dist in (pkg, *_ALSO_DISTRIBUTED_AS.get(pkg, ())):
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return "not installed"
 
 
 def _git_revision() -> str:

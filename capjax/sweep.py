@@ -962,6 +962,16 @@ def _set_path(obj, parts, value):
 # ---- the compiled batch -------------------------------------------------------------------
 
 _COMPILED: dict[tuple, Any] = {}
+#: (finished at, setup s, compile s) of every batch compiled in this process: a sweep counts
+#: the compiles made since it started, including those of its chunk choice (which on an
+#: accelerator compiles the batch to measure its memory), not only its own Runner's.
+_COMPILE_LOG: list[tuple[float, float, float]] = []
+
+
+def _compile_times_since(t0: float) -> tuple[float, float]:
+    """(setup s, compile s) of the batches compiled since ``time.perf_counter()`` was t0."""
+    done = [(su, co) for t, su, co in _COMPILE_LOG if t >= t0]
+    return sum(su for su, _ in done), sum(co for _, co in done)
 
 
 def _devices(devices):
@@ -1127,6 +1137,7 @@ class Runner:
                                           self.devices[0], "chunk")
                 _COMPILED[key] = lowered.compile()
                 self.compile_time = time.perf_counter() - t0
+                _COMPILE_LOG.append((time.perf_counter(), self.setup_time, self.compile_time))
         self.compiled = _COMPILED[key]
 
     @property
@@ -1224,11 +1235,11 @@ def _check_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int,
     return c
 
 
-def _report_compile(runner: "Runner", spec: SweepSpec) -> None:
-    if runner.setup_time:
-        print(f"built the {spec.robot} MJX plant in {runner.setup_time:.1f} s", flush=True)
-    if runner.compile_time:
-        print(f"compiled {runner.chunk}-cell batch in {runner.compile_time:.1f} s", flush=True)
+def _report_compile(runner: "Runner", spec: SweepSpec, t_setup: float, t_compile: float) -> None:
+    if t_setup:
+        print(f"built the {spec.robot} MJX plant in {t_setup:.1f} s", flush=True)
+    if t_compile:
+        print(f"compiled {runner.chunk}-cell batch in {t_compile:.1f} s", flush=True)
 
 
 def _chunk_path(out: Path, k: int) -> Path:
@@ -1262,6 +1273,7 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     ``compile_time_s`` and ``run_time_s`` (this call) and ``cells_per_s``; diverged rollouts are kept (``diverged``) and left out of
     :func:`capjax.results.aggregate`.
     """
+    t_call = time.perf_counter()
     from tqdm.auto import tqdm
 
     from capjax import parallel, results
@@ -1319,12 +1331,10 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         for k in np.nonzero(finished)[0]:
             done[k * chunk:min((k + 1) * chunk, n)] = True
 
-    t0 = time.perf_counter()
     runner = Runner(spec.config, round_up(chunk, len(devs)), devs) if todo else None
-    t_compile = runner.compile_time if runner else 0.0
-    t_setup = runner.setup_time if runner else 0.0
+    t_setup, t_compile = _compile_times_since(t_call)
     if runner and progress:
-        _report_compile(runner, spec)
+        _report_compile(runner, spec, t_setup, t_compile)
     t_run0 = time.perf_counter()
     ran = 0
     bar = tqdm(total=n, initial=int(done.sum()), unit="cell", desc=spec.name,
@@ -1366,7 +1376,8 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     timing = dict(compile_time_s=float(t_compile), setup_time_s=float(t_setup),
                   run_time_s=float(t_run), cells=int(n), cells_run=int(min(cells_run, n)),
                   cells_per_s=float(min(cells_run, n) / t_run) if ran and t_run > 0 else float("nan"),
-                  chunk=int(chunk), n_devices=len(devs), wall_time_s=time.perf_counter() - t0)
+                  chunk=int(chunk), n_devices=len(devs),
+                  wall_time_s=time.perf_counter() - t_call)
     return results.build_dataset(spec, grid, {k: v.reshape(grid.shape) for k, v in store.items()},
                                  timing, devices=devs)
 
@@ -1389,6 +1400,7 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     ``chunk`` as given (padding) instead of capping it at the cell count, e.g. to reuse
     the executable a sweep of the same config (LipmConfig, or robot and MjxConfig) compiled.
     """
+    t_call = time.perf_counter()
     from tqdm.auto import tqdm
 
     from capjax import results
@@ -1407,11 +1419,10 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
             print(f"boundary: {note}", flush=True)
     else:
         chunk = effective_chunk(n, chunk, len(devs), spec.plant)
-    t0 = time.perf_counter()
     runner = Runner(spec.config, chunk, devs)
-    t_compile, t_setup = runner.compile_time, runner.setup_time
+    t_setup, t_compile = _compile_times_since(t_call)
     if progress:
-        _report_compile(runner, spec)
+        _report_compile(runner, spec, t_setup, t_compile)
     t_run0 = time.perf_counter()
 
     def evaluate(size):
@@ -1454,7 +1465,8 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     evals = (b.n_iter + 2) * n
     timing = dict(compile_time_s=float(t_compile), setup_time_s=float(t_setup),
                   run_time_s=float(t_run), cells=int(n), rollouts=int(evals), cells_per_s=float(evals / t_run) if t_run > 0 else float("nan"),
-                  chunk=int(chunk), n_devices=len(devs), wall_time_s=time.perf_counter() - t0)
+                  chunk=int(chunk), n_devices=len(devs),
+                  wall_time_s=time.perf_counter() - t_call)
     data = {f"max_{b.over}": best, "bracket": bracket, "recovers_at_high": ok_hi,
             "falls_at_low": ~ok_lo, "diverged": div}
     return results.build_boundary_dataset(

@@ -7,6 +7,7 @@
 #   bash studies/gpu_figures.sh 4   # the LIPM sweep, device traces of bare MJX and the closed
 #                                   # loop at 16,384 (capjax bench --plant profile), the IMU's cost
 #   bash studies/gpu_figures.sh 5   # JAXON's rates; chidori at 65,536 and the largest that fits
+#   bash studies/gpu_figures.sh 6   # what 5 left: 262,144; the profiles with command buffers off
 # Logs go to $OUT (or ./gpu_out). Needs the wheels of the device README in .whl/.
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -55,6 +56,16 @@ case "${1:-1}" in
   run 200 python3 -m capjax bench --robot jaxon --batches 4096 --duration 1.0 --repeats 1 \
       --sweep-cells 0
   run 340 python3 studies/bench_mjx.py --batches 65536 fit --duration 1.0 --repeats 1 \
+      --sweep-cells 0
+  ;;
+6)  # what 5 left: batches past 65,536 ('fit' at 2^20 was still compiling after 340 s), and
+    # the profiles with XLA's command buffers off, so that every kernel is charged to a stage
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
+  XLA_FLAGS=--xla_gpu_enable_command_buffer= run 100 python3 -m capjax bench --plant profile \
+      --batches 16384 --steps 20
+  XLA_FLAGS=--xla_gpu_enable_command_buffer= run 130 python3 -m capjax bench \
+      --plant profile-loop --batches 16384 --duration 0.1
+  run 300 python3 studies/bench_mjx.py --batches 262144 --duration 1.0 --repeats 1 \
       --sweep-cells 0
   ;;
 esac

@@ -324,3 +324,35 @@ def test_choose_chunk_fits_the_memory_limit():
     assert f"chunk {c} cells" in note
     c_cpu, note = sweep.choose_chunk(config, 64, None)
     assert c_cpu == sweep.effective_chunk(64, None, n_dev, "lipm") and "CPU default" in note
+
+
+def test_compile_time_counts_the_chunk_choice(monkeypatch):
+    """On an accelerator the chunk choice compiles the batch (to measure its memory) and the
+    sweep's own Runner reuses that executable: the sweep still reports the compile, rather
+    than 0 s (as it did on the GPU)."""
+    real = sweep.choose_chunk
+    monkeypatch.setattr(sweep, "choose_chunk",
+                        lambda c, n, d=None, **k: real(c, n, d, memory_limit=2 ** 40))
+    raw = tiny_raw(simulation={**SIM, "duration": SIM["duration"] + 0.5})  # a new program
+    ds = sweep.run_sweep(sweep.load_spec(raw), None, progress=False)
+    assert ds.attrs["compile_time_s"] > 0
+    # run again in the same process: nothing is compiled, and none is reported
+    ds2 = sweep.run_sweep(sweep.load_spec(raw), None, progress=False)
+    assert ds2.attrs["compile_time_s"] == 0
+    assert ds.attrs["wall_time_s"] >= ds.attrs["compile_time_s"] + ds.attrs["run_time_s"]
+
+
+def test_mujoco_version_from_the_core_wheel(monkeypatch):
+    """MuJoCo installed from its core wheel (``mujoco-core``, as on the GPU machines) still
+    has its version recorded, rather than 'not installed'."""
+    from importlib import metadata
+    real = metadata.version
+
+    def version(dist):
+        if dist == "mujoco":
+            raise metadata.PackageNotFoundError(dist)
+        return "9.9.9" if dist == "mujoco-core" else real(dist)
+
+    monkeypatch.setattr(metadata, "version", version)
+    assert results._version("mujoco") == "9.9.9"
+    assert results._version("no-such-package-xyz") == "not installed"
