@@ -354,12 +354,21 @@ def _batches(args, platform):
     return out
 
 
+#: Allowance for XLA's temporaries growing faster than the batch: on an H100 the closed loop
+#: measured 23.9 KiB per rollout at 65,536 but needed ~42 KiB at 2^20 (1.76x), where XLA
+#: then spent minutes rematerialising instead of compiling. The 'fit' row aims below that.
+FIT_HEADROOM = 2.0
+
+
 def _fit_batch(bytes_per_rollout, devs, n_dev):
+    """The largest power-of-two batch whose memory, at ``FIT_HEADROOM`` times the measured
+    bytes per rollout, stays within ``sweep.MEMORY_FRACTION`` of the device: (batch, bytes
+    per device), or (None, None) where the memory is unknown."""
     from capjax import sweep
     limit = sweep.device_memory(devs[0])
     if limit is None or not np.isfinite(bytes_per_rollout):
         return None, None
-    b = int(sweep.MEMORY_FRACTION * limit * n_dev / bytes_per_rollout)
+    b = int(sweep.MEMORY_FRACTION * limit * n_dev / (FIT_HEADROOM * bytes_per_rollout))
     return 2 ** int(np.floor(np.log2(max(b, n_dev)))), limit
 
 
@@ -475,7 +484,8 @@ def _all(args, batches, devs):
                 print(f"{'fit':>8} (device memory unknown on {devs[0].platform}: skipped)")
                 continue
             print(f"largest batch that fits: {fit} ({sweep.MEMORY_FRACTION:.0%} of {limit / 2**30:.1f} GiB "
-                  f"per device at {last_mem / 1024:.1f} KiB per rollout)", flush=True)
+                  f"per device at {FIT_HEADROOM:g} x {last_mem / 1024:.1f} KiB per rollout)",
+                  flush=True)
             b = fit
         # The estimate is linear in the batch, but XLA's temporaries grow faster at very
         # large batches (H100: 22.8 KiB/rollout measured at 16384, ~42 KiB needed at 2^20):

@@ -8,6 +8,7 @@
 #                                   # loop at 16,384 (capjax bench --plant profile), the IMU's cost
 #   bash studies/gpu_figures.sh 5   # JAXON's rates; chidori at 65,536 and the largest that fits
 #   bash studies/gpu_figures.sh 6   # what 5 left: 262,144; the profiles with command buffers off
+#   bash studies/gpu_figures.sh 7   # the 'fit' row (2^19 on an H100)
 # Logs go to $OUT (or ./gpu_out). Needs the wheels of the device README in .whl/.
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -65,7 +66,12 @@ case "${1:-1}" in
       --batches 16384 --steps 20
   XLA_FLAGS=--xla_gpu_enable_command_buffer= run 130 python3 -m capjax bench \
       --plant profile-loop --batches 16384 --duration 0.1
-  run 300 python3 studies/bench_mjx.py --batches 262144 --duration 1.0 --repeats 1 \
+  run 300 python3 studies/bench_mjx.py --batches 262144 --duration 0.5 --repeats 1 \
+      --sweep-cells 0
+  ;;
+7)  # the 'fit' row (now 2^19 on an H100: FIT_HEADROOM), 0.5 s rollouts to fit one call
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
+  run 560 python3 studies/bench_mjx.py --batches 65536 fit --duration 0.5 --repeats 1 \
       --sweep-cells 0
   ;;
 esac

@@ -150,3 +150,19 @@ def test_bench_profile_prints_kernel_shares(capsys):
         assert shares.get(part, 0) > 0, (part, out)
     # rows under 0.1 % are left out of the table: what is listed covers most of the time
     assert 90 < sum(shares.values()) < 100.5
+
+
+def test_fit_batch_leaves_headroom_for_xla(monkeypatch):
+    """'fit' is the largest power of two within the memory fraction at FIT_HEADROOM times the
+    measured bytes per rollout (XLA's temporaries grow faster than the batch)."""
+    from capjax import sweep
+    gib = 2.0 ** 30
+    monkeypatch.setattr(sweep, "device_memory", lambda d: int(59.4 * gib))
+    kib = 23.9 * 1024
+    b, limit = bench._fit_batch(kib, [object()], 1)
+    assert limit == int(59.4 * gib)
+    assert b & (b - 1) == 0  # a power of two
+    assert b * bench.FIT_HEADROOM * kib <= sweep.MEMORY_FRACTION * limit < 2 * b * bench.FIT_HEADROOM * kib
+    assert b == 2 ** 19  # the H100 case: 2^20 needed ~42 KiB per rollout and did not fit
+    monkeypatch.setattr(sweep, "device_memory", lambda d: None)
+    assert bench._fit_batch(kib, [object()], 1) == (None, None)
