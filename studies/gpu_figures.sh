@@ -26,7 +26,7 @@ case "${1:-1}" in
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
   # cheapest first, so that a call cut short still brings back the earlier figures
   run 90 python3 -m capjax.bench --plant lipm --batches 65536 262144 1048576 --repeats 2
-  # issue 4: cells/s of a LIPM sweep through capjax sweep (10,000 cells; 3,390 cells/s on 2 CPU cores)
+  # issue 4: cells/s of a LIPM sweep through capjax sweep (10,000 cells; 5,899 cells/s on 2 CPU cores)
   run 60 python3 -m capjax sweep studies/sweep_10k_mjx.toml --plant lipm --out "$OUT/lipm10k" \
       --no-progress --no-plots
   run 250 python3 studies/bench_mjx.py --batches 4096 --duration 1.0 --sweep-cells 10000
