@@ -41,18 +41,17 @@ def _memory_per_rollout(compiled, batch: int, n_dev: int) -> float:
     return per_dev * n_dev / batch
 
 
-def _time_compiled(fn, args, repeats, n_dev=1, batch=1):
-    """Compile ``fn`` for ``args``, warm up once, time ``repeats`` runs.
-    Returns dict(compile_s, run_s (best), bytes_per_rollout)."""
+def _time_compiled(fn, args, repeats, mesh, batch):
+    """Compile ``fn`` for ``args`` (``batch`` rollouts over ``mesh``), warm up once, time
+    ``repeats`` runs. Returns dict(compile_s, run_s (best), bytes_per_rollout)."""
     import jax
 
     from capjax import parallel
     args = args if isinstance(args, tuple) else (args,)
+    n_dev = mesh.size
     t0 = time.perf_counter()
     lowered = fn.lower(*args)
-    leaf = jax.tree_util.tree_leaves(args)[0]
-    device = next(iter(leaf.devices())) if hasattr(leaf, "devices") else jax.devices()[0]
-    parallel.check_cpu_lapack(lowered, batch // n_dev, device, "batch")
+    parallel.check_cpu_lapack(lowered, batch // n_dev, mesh.devices.flat[0], "batch")
     compiled = lowered.compile()
     t_compile = time.perf_counter() - t0
     jax.block_until_ready(compiled(*args))
@@ -87,7 +86,7 @@ def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None) -> dict:
     pushes = parallel.shard_batch(lipm_pushes(batch), mesh)
     fn = jax.jit(parallel.per_device(lambda p: cj.simulate_batch(params, gait, p, cfg)[0],
                                      mesh, (parallel.BATCHED,)))
-    r = _time_compiled(fn, pushes, repeats, mesh.size, batch)
+    r = _time_compiled(fn, pushes, repeats, mesh, batch)
     r["steps_per_s"] = batch * cfg.n_steps / r["run_s"]
     return r
 
@@ -101,7 +100,6 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     import mujoco
     from mujoco import mjx
     from capjax import parallel, robots
-    mesh = parallel.batch_mesh(devices)
     robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model
     d = mujoco.MjData(m)
@@ -110,6 +108,7 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     mujoco.mj_forward(m, d)
     mx = mjx.put_model(m)
     dx = mjx.put_data(m, d)
+    mesh = parallel.batch_mesh(devices)
     rng = np.random.default_rng(0)
     qpos = np.repeat(robot.qpos0[None], batch, 0)
     qpos[:, 7:] += rng.normal(0, 0.01, (batch, m.nq - 7))
@@ -130,8 +129,7 @@ def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solv
     import jax
     from capjax import parallel
     roll, batched = bare_rollout(robot_name, batch, n_steps, devices, solver)
-    n_dev = parallel.batch_mesh(devices).size
-    r = _time_compiled(jax.jit(roll), batched, repeats, n_dev, batch)
+    r = _time_compiled(jax.jit(roll), batched, repeats, parallel.batch_mesh(devices), batch)
     r["steps_per_s"] = batch * n_steps / r["run_s"]
     return r
 

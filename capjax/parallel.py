@@ -82,7 +82,7 @@ _LAPACK_CALL = re.compile(r"@(lapack_\w+?)(?:_ffi)?\(")
 _TENSOR = re.compile(r"tensor<([0-9x]+)x[a-z]+[0-9]*>")
 
 
-def _lapack_work(target: str, shapes: list[tuple[int, ...]]) -> int:
+def lapack_work(target: str, shapes: list[tuple[int, ...]]) -> int:
     """Per-matrix work as jaxlib estimates it: Cholesky n^3/3 (integer division),
     triangular solve m*n*k (B m x n, A k x k); any other kernel m*n*max(m, n) of its
     largest operand (no smaller than jaxlib's own estimates, so the bound stays safe)."""
@@ -112,8 +112,14 @@ def lapack_calls(hlo_text: str) -> list[tuple[str, int, int]]:
         if not shapes:
             continue
         batch = int(np.prod(shapes[0][:-2], dtype=np.int64)) if len(shapes[0]) > 2 else 1
-        calls.append((m.group(1), batch, _lapack_work(m.group(1), shapes)))
+        calls.append((m.group(1), batch, lapack_work(m.group(1), shapes)))
     return calls
+
+
+def max_inline_batch(work: int) -> int:
+    """The largest batch of matrices of ``work`` each (:func:`lapack_work`) that a CPU
+    LAPACK kernel runs inline, below :data:`LAPACK_PARALLEL_WORK`."""
+    return (LAPACK_PARALLEL_WORK - 1) // work
 
 
 def cpu_lapack_max_batch(hlo_text: str, per_device: int) -> int | None:
@@ -124,9 +130,9 @@ def cpu_lapack_max_batch(hlo_text: str, per_device: int) -> int | None:
     limit = None
     for _, batch, work in lapack_calls(hlo_text):
         if batch % per_device:  # not batched over the rollouts: safe now or never
-            lim = per_device if batch * work < LAPACK_PARALLEL_WORK else 0
+            lim = per_device if batch <= max_inline_batch(work) else 0
         else:
-            lim = (LAPACK_PARALLEL_WORK - 1) // (work * (batch // per_device))
+            lim = max_inline_batch(work * (batch // per_device))
         limit = lim if limit is None else min(limit, lim)
     return limit
 

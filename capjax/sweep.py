@@ -1024,9 +1024,9 @@ def choose_chunk(config, n_cells: int, devices=None, *, max_chunk: int | None = 
     plant, n_dev = plant_of(config), len(devs)
     if devs[0].platform == "cpu" and max_chunk is None and memory_limit is None:
         c = effective_chunk(n_cells, None, n_dev, plant)
-        if plant == "mjx" and c // n_dev > cpu_mjx_max_per_device(config.robot):
-            c = effective_chunk(n_cells, cpu_mjx_max_per_device(config.robot) * n_dev, n_dev,
-                                plant)
+        cap = cpu_mjx_max_per_device(config.robot) if plant == "mjx" else None
+        if cap is not None and c // n_dev > cap:
+            c = effective_chunk(n_cells, cap * n_dev, n_dev, plant)
             return c, (f"chunk {c} cells (CPU default for the {plant} plant, kept within "
                        f"what CPU LAPACK runs safely for {config.robot})")
         return c, f"chunk {c} cells (CPU default for the {plant} plant)"
@@ -1086,9 +1086,9 @@ def cpu_mjx_max_per_device(robot: str) -> int:
     LAPACK kernels go parallel (:data:`capjax.parallel.LAPACK_PARALLEL_WORK`: beyond it XLA
     can deadlock). chidori (nv 20): 75; JAXON (nv 29): 24. The chunk a CPU sweep picks by
     itself stays within it; the Runner checks the program itself."""
-    from capjax.parallel import LAPACK_PARALLEL_WORK
+    from capjax import parallel
     nv = _robot_model(robot).mj_model.nv
-    return max(1, (LAPACK_PARALLEL_WORK - 1) // (nv ** 3 // 3))
+    return max(1, parallel.max_inline_batch(parallel.lapack_work("lapack_spotrf", [(nv, nv)])))
 
 
 def plant_of(config) -> str:
