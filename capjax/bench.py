@@ -325,6 +325,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--sensors", action="store_true",
                     help="evaluate the robot's sensors (IMU) in every physics benchmark (off by "
                          "default, as in sweeps: nothing reads them; see SolverSettings.sensors)")
+    ap.add_argument("--ik-linsolve", choices=["lapack", "unrolled"], default="lapack",
+                    help="how the closed loop's IK solves its LM steps (MjxConfig.ik_linsolve)")
+
+
+def _loop_config(args) -> dict:
+    """MjxConfig overrides of the closed-loop benchmarks."""
+    return dict(ik_linsolve=getattr(args, "ik_linsolve", "lapack"))
 
 
 def _solver_of(args):
@@ -403,7 +410,8 @@ def run(args) -> None:
             continue
         b = parallel.round_up(b, n_dev)
         if args.plant == "mjx":
-            r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, _solver_of(args))
+            r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, _solver_of(args),
+                                 **_loop_config(args))
         elif args.plant == "mjx-bare":
             r = bench_mjx_bare(args.robot, b, _n_steps(args, duration), args.repeats, devs,
                                _solver_of(args))
@@ -428,7 +436,8 @@ def _profile(args, batches, devs):
             title = f"bare MJX, {args.robot}, batch {b} x {n} steps"
         else:
             duration = args.duration or 0.1
-            r = profile.profile_mjx_closed(args.robot, b, duration, devs, _solver_of(args))
+            r = profile.profile_mjx_closed(args.robot, b, duration, devs, _solver_of(args),
+                                           **_loop_config(args))
             title = f"closed loop (controller + IK + MJX), {args.robot}, batch {b} x {duration:g} s"
         print(profile.format_profile(r, f"{title}: {r['steps_per_s']:,.0f} steps/s while traced"),
               flush=True)
@@ -493,7 +502,8 @@ def _all(args, batches, devs):
             b = parallel.round_up(b, n_dev)
             try:
                 bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs, solver)
-                loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver)
+                loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver,
+                                        **_loop_config(args))
                 break
             except Exception as e:  # noqa: BLE001
                 msg = str(e)

@@ -223,13 +223,15 @@ def profile_mjx_bare(robot_name: str, batch: int, n_steps: int = 20, devices=Non
 
 
 def profile_mjx_closed(robot_name: str, batch: int, duration: float = 0.2, devices=None,
-                       solver=None) -> dict:
+                       solver=None, **config) -> dict:
     """:func:`profile` of the full-body closed loop (controller + IK + MJX: the sweep's
-    compiled chunk of :func:`capjax.bench.closed_loop_runner`) for ``batch`` pushed
-    rollouts of ``duration`` s, plus ``steps_per_s`` (physics steps) of the traced run."""
+    compiled chunk of :func:`capjax.bench.closed_loop_runner`; ``config`` overrides
+    :class:`capjax.plants.mjx.MjxConfig` fields) for ``batch`` pushed rollouts of
+    ``duration`` s, plus ``steps_per_s`` (physics steps) of the traced run."""
     import jax
     from capjax import bench, sweep
-    plant, cfg, runner = bench.closed_loop_runner(robot_name, batch, duration, devices, solver)
+    plant, cfg, runner = bench.closed_loop_runner(robot_name, batch, duration, devices, solver,
+                                                  **config)
     args = bench.closed_loop_args(plant, runner, batch, duration)
     with sweep._precision(cfg):
         jax.block_until_ready(runner.compiled(*args))

@@ -46,6 +46,7 @@ VARIANTS = {
     "ik1": ({}, dict(ik_iterations=1)),
     "decim2": ({}, dict(decimation=2)),
     "unroll2": ({}, dict(scan_unroll=2)),
+    "cholu": ({}, dict(ik_linsolve="unrolled")),
     "dt3ms": (dict(timestep=0.003), {}),
 }
 
@@ -133,15 +134,15 @@ def _largest_recovered(fell, n_dir, imp):
     return out
 
 
-def compare(out_dir: Path) -> None:
-    ref_p = out_dir / "reference.npz"
+def compare(out_dir: Path, against: str = "reference") -> None:
+    ref_p = out_dir / f"{against}.npz"
     if not ref_p.exists():
-        raise SystemExit(f"{ref_p} is missing: run the 'reference' variant first")
+        raise SystemExit(f"{ref_p} is missing: run the {against!r} variant first")
     ref = np.load(ref_p)
     meta = json.loads((out_dir / "levers.json").read_text()) if (out_dir / "levers.json").exists() else {}
     n_dir, imp = int(ref["n_dir"]), ref["impulses"]
     b_ref = _largest_recovered(ref["fell"], n_dir, imp)
-    print(f"agreement with 'reference' on {ref['fell'].size} pushes ({n_dir} directions x "
+    print(f"agreement with {against!r} on {ref['fell'].size} pushes ({n_dir} directions x "
           f"{len(imp)} impulses up to {imp[-1]:g} N s); grid step {imp[1] - imp[0] if len(imp) > 1 else 0:g} N s")
     print(f"{'variant':>10} {'device':>22} {'steps/s':>12} {'x baseline':>10} {'compile s':>9} "
           f"{'same outcome':>12} {'|d boundary| N s':>16} {'qpos err C same':>15} {'C accurate':>10}")
@@ -149,6 +150,9 @@ def compare(out_dir: Path) -> None:
     for p in sorted(out_dir.glob("*.npz")):
         v = p.stem
         z = np.load(p)
+        if z["fell"].shape != ref["fell"].shape:
+            print(f"{v:>10} (skipped: {z['fell'].size} pushes, not the same grid as {against!r})")
+            continue
         same = float(np.mean(z["fell"] == ref["fell"]))
         db = float(np.mean(np.abs(_largest_recovered(z["fell"], n_dir, imp) - b_ref)))
         m = meta.get(v, {})
@@ -174,10 +178,12 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=Path("results/levers"))
     ap.add_argument("--compare", type=Path, default=None, metavar="DIR",
                     help="only print the agreement table of the variants in DIR")
+    ap.add_argument("--against", default="reference", choices=list(VARIANTS),
+                    help="the variant the others are compared with (default: reference)")
     ap.add_argument("--no-physics-check", action="store_true")
     args = ap.parse_args(argv)
     if args.compare:
-        compare(args.compare)
+        compare(args.compare, args.against)
         return
     args.out.mkdir(parents=True, exist_ok=True)
     onset = 1.0 + 0.5 * 0.96  # mid right single support of the full-body gait (1.2 s, 20 % DS)
@@ -197,8 +203,8 @@ def main(argv=None):
               f"fell {int(rec['fell'].sum())}/{rec['fell'].size}"
               + (f"; qpos err vs C same {m['err_same']:.1e}, vs C accurate {m['err_accurate']:.1e}"
                  if "err_same" in m else ""), flush=True)
-    if (args.out / "reference.npz").exists():
-        compare(args.out)
+    if (args.out / f"{args.against}.npz").exists():
+        compare(args.out, args.against)
 
 
 if __name__ == "__main__":

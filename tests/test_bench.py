@@ -61,7 +61,7 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     from capjax import sweep
     ran = []
 
-    def closed(robot, b, duration, repeats, devs, solver=None):
+    def closed(robot, b, duration, repeats, devs, solver=None, **config):
         ran.append(b)
         if b > 256:
             raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate")

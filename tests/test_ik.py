@@ -336,12 +336,55 @@ def test_vmap_and_jit_batch():
         np.testing.assert_allclose(np.asarray(qb[i]), np.asarray(qi), atol=1e-9)
 
 
+@pytest.mark.parametrize("n", [1, 3, 20])
+def test_cho_solve_unrolled_matches_lapack(n):
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=(2 * n + 3, n))
+    H = jnp.asarray(a.T @ a + 1e-3 * np.eye(n))
+    b = jnp.asarray(rng.normal(size=n))
+    x = jax.jit(ik_mod.cho_solve_unrolled)(H, b)
+    np.testing.assert_allclose(np.asarray(x), np.linalg.solve(np.asarray(H), np.asarray(b)),
+                               rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(x), np.asarray(ik_mod._cho_solve_lapack(H, b)),
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_cho_solve_unrolled_gradients():
+    from jax.test_util import check_grads
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(7, 4))
+    H, b = jnp.asarray(a.T @ a + 0.5 * np.eye(4)), jnp.asarray(rng.normal(size=4))
+    # symmetric perturbations only: the factorisation reads the lower triangle
+    f = lambda s, b: ik_mod.cho_solve_unrolled(H + s + s.T, b)            # noqa: E731
+    check_grads(f, (jnp.zeros((4, 4)), b), order=1, modes=("fwd", "rev"), eps=1e-6)
+
+
+def test_unrolled_linsolve_gives_the_same_ik_steps():
+    """The joint-limit case (both LM solves, the active-set one included) with the
+    unrolled solve against LAPACK's: the same postures to rounding."""
+    robot, mx, c = _setup("chidori")
+    q0 = jnp.asarray(robot.qpos0)
+    tg = _targets(robot, mx, q0)
+    tg = tg.replace(com=tg.com + jnp.array([0.02, 0.0, 0.15]))
+    w, lim = _commit((default_weights(), jnp.asarray(robot.theta_lim)))
+    step_u = jax.jit(functools.partial(ik_step, n_iter=N_ITER, linsolve="unrolled"))
+    q_u = q0
+    for _ in range(4):
+        q_u, info_u = step_u(mx, c, q_u, _commit(tg), w, theta_lim=lim)
+    q_l, infos = _run(mx, c, q0, tg, w, robot.theta_lim, 4)
+    np.testing.assert_allclose(np.asarray(q_u), np.asarray(q_l), atol=1e-9)
+    np.testing.assert_allclose(float(info_u.com_err), float(infos[-1].com_err), atol=1e-9)
+
+
 def test_bad_jacobian_option_raises():
     robot, mx, c = _setup("chidori")
     q0 = jnp.asarray(robot.qpos0)
     with pytest.raises(ConfigError, match="jacobian"):
         ik_step(mx, c, q0, _targets(robot, mx, q0), default_weights(), 1,
                 robot.theta_lim, jacobian="finite")
+    with pytest.raises(ConfigError, match="linsolve"):
+        ik_step(mx, c, q0, _targets(robot, mx, q0), default_weights(), 1,
+                robot.theta_lim, linsolve="qr")
 
 
 def test_targets_at_holds_the_pose():

@@ -81,6 +81,9 @@ class MjxConfig:
     value (else 0).
     scan_unroll: control ticks unrolled per iteration of the rollout's ``lax.scan`` (a
     speed setting only: results are the same).
+    ik_linsolve: how the IK solves its LM steps (``ik_step``'s ``linsolve``): ``"lapack"``
+    (default) or ``"unrolled"`` (an elementwise Cholesky that XLA fuses; a speed setting,
+    the same steps to rounding).
     """
 
     duration: float = 4.0
@@ -106,6 +109,7 @@ class MjxConfig:
     ankle_damping_time: float = 0.5
     ankle_damping_limit: float = 0.05
     scan_unroll: int = 1
+    ik_linsolve: str = "lapack"
     record_trajectory: bool = False
 
     def __post_init__(self):
@@ -115,6 +119,9 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
+        if self.ik_linsolve not in ("lapack", "unrolled"):
+            raise ConfigError(f"MjxConfig.ik_linsolve = {self.ik_linsolve!r} must be 'lapack' "
+                              f"or 'unrolled'")
         for k in ("force_diff_time", "ankle_damping_time"):
             if not getattr(self, k) > 0.0:
                 raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be > 0")
@@ -373,7 +380,8 @@ class MjxPlant:
                                            q_ref=q0)
                 weights = ik_lib.default_weights().replace(ang_mom=w_am)
                 q_new, info = ik_lib.ik_step(mx, ikc, ls.q_ik, targets, weights,
-                                             config.ik_iterations, params.theta_lim)
+                                             config.ik_iterations, params.theta_lim,
+                                             linsolve=config.ik_linsolve)
                 ctrl_walk = q_new[ctrl_qadr]
                 # Fall motion: minimum-jerk to the fall posture over fall_motion_time.
                 entering = gs1.fall_mode & ~gs.fall_mode

@@ -40,8 +40,8 @@ right-jacobian (both second order in the tick's motion; exact at the tick start)
 tangent directions (exact; on the 2-core CPU, n_iter = 2, float64: ~2-6x slower at
 batch 1 and ~8x at batch 64, with ~3-5x the compile time).
 
-Pure JAX, single robot (``jax.vmap`` outside), jit-able (``n_iter`` and ``jacobian`` are
-static), dtype-agnostic: it computes in the MJX model's dtype.
+Pure JAX, single robot (``jax.vmap`` outside), jit-able (``n_iter``, ``jacobian`` and
+``linsolve`` are static), dtype-agnostic: it computes in the MJX model's dtype.
 
 Example::
 
@@ -72,6 +72,7 @@ __all__ = [
     "IKTargets",
     "IKWeights",
     "default_weights",
+    "cho_solve_unrolled",
     "ik_constants",
     "ik_step",
     "limit_tilt_quat",
@@ -325,9 +326,52 @@ def _weight_rows(w: IKWeights, c: IKConstants, dtype: Any) -> jax.Array:
 # --------------------------------------------------------------------------------------
 # IK step
 # --------------------------------------------------------------------------------------
+def cho_solve_unrolled(H: jax.Array, b: jax.Array) -> jax.Array:
+    """``H^-1 b`` for a small SPD ``H`` (n, n), by a Cholesky factorisation written out
+    element by element (left-looking, unrolled at trace time; n is static).
+
+    The same result as ``jax.scipy.linalg.cho_solve(cho_factor(H), b)``, built from
+    multiplies, adds and square roots only, so that under ``vmap`` XLA fuses it into a
+    few elementwise kernels over the batch instead of calling the batched LAPACK /
+    cuSOLVER and cuBLAS triangular-solve kernels, which are slow for many tiny matrices
+    (the batched 20 x 20 factorisations were a fifth of the closed loop's GPU time).
+    Also keeps the IK out of jaxlib's CPU LAPACK thread pool (``capjax.parallel``).
+    Cost: O(n^2) operations in the graph (compile time grows with n^2).
+    """
+    n = H.shape[-1]
+    cols = []                    # cols[j] = L[j:, j], the factor's column j from the diagonal
+    for j in range(n):
+        v = H[j:, j]
+        for k in range(j):       # L[i, j] L[j, j] = H[i, j] - sum_k<j L[i, k] L[j, k]
+            v = v - cols[k][j - k:] * cols[k][j - k]
+        d = jnp.sqrt(v[0])
+        cols.append(jnp.concatenate([d[None], v[1:] / d]))
+    y = []                       # L y = b
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s = s - cols[k][i - k] * y[k]
+        y.append(s / cols[i][0])
+    x = [None] * n               # L^T x = y
+    for i in reversed(range(n)):
+        s = y[i]
+        for k in range(i + 1, n):
+            s = s - cols[i][k - i] * x[k]
+        x[i] = s / cols[i][0]
+    return jnp.stack(x)
+
+
+def _cho_solve_lapack(H: jax.Array, b: jax.Array) -> jax.Array:
+    return jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), b)
+
+
+_LINSOLVES = {"lapack": _cho_solve_lapack, "unrolled": cho_solve_unrolled}
+
+
 def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets,
             weights: IKWeights, n_iter: int, theta_lim: Any, *,
-            jacobian: str = "analytic", data: Any = None) -> tuple[jax.Array, IKInfo]:
+            jacobian: str = "analytic", linsolve: str = "lapack",
+            data: Any = None) -> tuple[jax.Array, IKInfo]:
     """One control tick of LM whole-body IK: ``n_iter`` iterations from ``q``.
 
     Args:
@@ -338,6 +382,9 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         n_iter: static number of LM iterations.
         theta_lim: root tilt limit (rad); the root target is tilt-limited too.
         jacobian: static, ``"analytic"`` (cdof-based, fast) or ``"jacfwd"`` (exact).
+        linsolve: static, how the LM steps' nv x nv systems are solved: ``"lapack"``
+            (``jax.scipy.linalg.cho_solve``) or ``"unrolled"`` (:func:`cho_solve_unrolled`;
+            the same step to rounding, a speed setting).
         data: optional MJX Data template (``mjx.make_data(mx)``).
 
     Returns:
@@ -347,6 +394,9 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
 
     if jacobian not in ("analytic", "jacfwd"):
         raise ConfigError(f"ik_step jacobian = {jacobian!r} must be 'analytic' or 'jacfwd'")
+    if linsolve not in _LINSOLVES:
+        raise ConfigError(f"ik_step linsolve = {linsolve!r} must be one of {sorted(_LINSOLVES)}")
+    solve = _LINSOLVES[linsolve]
     c = robot_consts
     d0 = mjx.make_data(mx) if data is None else data
     dtype = d0.qpos.dtype
@@ -371,7 +421,7 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         WJ = W[:, None] * Js
         lam = jnp.dot(es, W * es) + _LAMBDA0
         H = Js.T @ WJ + lam * jnp.eye(nv, dtype=dtype)
-        dq = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H), WJ.T @ es)
+        dq = solve(H, WJ.T @ es)
         # Joint limits, one active-set pass: the joints this step would push past a limit
         # are moved to it and frozen, and the rest re-solve the LM step for what is left
         # (so the soles are kept by the other joints rather than lost to clipping).
@@ -384,7 +434,7 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         e2, J2 = es - Js @ dq_c, Js * free[None, :]
         WJ2 = W[:, None] * J2
         H2 = J2.T @ WJ2 + lam * jnp.eye(nv, dtype=dtype)
-        dq2 = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(H2), WJ2.T @ e2)
+        dq2 = solve(H2, WJ2.T @ e2)
         dq = jnp.where(jnp.any(viol), dq2 * free + dq_c, dq)
         return _enforce_limits(K.integrate(qq, dq), c, theta_lim)
 
