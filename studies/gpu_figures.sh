@@ -7,8 +7,9 @@
 #   bash studies/gpu_figures.sh 4   # the LIPM sweep, device traces of bare MJX and the closed
 #                                   # loop at 16,384 (capjax bench --plant profile), the IMU's cost
 #   bash studies/gpu_figures.sh 5   # JAXON's rates; chidori at 65,536 and the largest that fits
-#   bash studies/gpu_figures.sh 6   # the profiles with command buffers off; the IK's unrolled
-#                                   # Cholesky (MjxConfig.ik_linsolve) against LAPACK's
+#   bash studies/gpu_figures.sh 6   # 16,384 and 65,536 again; the IK's unrolled Cholesky
+#                                   # (MjxConfig.ik_linsolve) against LAPACK's; the profiles
+#                                   # with command buffers off
 #   bash studies/gpu_figures.sh 7   # what 5 left: 262,144 and the 'fit' row (2^19 on an H100)
 # Logs go to $OUT (or ./gpu_out). Needs the wheels of the device README in .whl/.
 set -u
@@ -60,18 +61,20 @@ case "${1:-1}" in
   run 340 python3 studies/bench_mjx.py --batches 65536 fit --duration 1.0 --repeats 1 \
       --sweep-cells 0
   ;;
-6)  # the profiles with XLA's command buffers off (every kernel charged to a stage), the
-    # closed loop's traced with the IK's unrolled Cholesky too; then that lever side by side
-    # (16,384 pushes x 1 s; same outcome as the LAPACK solve?)
+6)  # the side-by-side row at 16,384 and 65,536 since the IK skips its report pass in sweeps;
+    # the IK's unrolled Cholesky against LAPACK's (16,384 pushes x 1 s; same outcome?); the
+    # profiles with XLA's command buffers off (every kernel charged to a stage)
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
+  run 150 python3 studies/bench_mjx.py --batches 16384 65536 --duration 0.5 --repeats 1 \
+      --sweep-cells 0
+  run 150 python3 studies/bench_levers.py --directions 128 --impulses 128 --duration 1.0 \
+      --variants baseline cholu --no-physics-check --against baseline --out "$OUT/chol"
   export XLA_FLAGS=--xla_gpu_enable_command_buffer=
-  run 100 python3 -m capjax bench --plant profile --batches 16384 --steps 20
-  run 130 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1
-  run 130 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1 \
+  run 80 python3 -m capjax bench --plant profile --batches 16384 --steps 20
+  run 90 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1
+  run 90 python3 -m capjax bench --plant profile-loop --batches 16384 --duration 0.1 \
       --ik-linsolve unrolled
   unset XLA_FLAGS
-  run 200 python3 studies/bench_levers.py --directions 128 --impulses 128 --duration 1.0 \
-      --variants baseline cholu --no-physics-check --against baseline --out "$OUT/chol"
   ;;
 7)  # batches past 65,536 ('fit' at 2^20 was still compiling after 340 s; 'fit' is now 2^19
     # on an H100: FIT_HEADROOM), 0.5 s rollouts to fit one call

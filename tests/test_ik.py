@@ -376,6 +376,21 @@ def test_unrolled_linsolve_gives_the_same_ik_steps():
     np.testing.assert_allclose(float(info_u.com_err), float(infos[-1].com_err), atol=1e-9)
 
 
+def test_without_report_the_same_posture():
+    """``report=False`` (what sweeps use: one forward-kinematics pass fewer per tick)
+    returns the same posture and no info."""
+    robot, mx, c = _setup("chidori")
+    q0 = jnp.asarray(robot.qpos0)
+    tg = _targets(robot, mx, q0)
+    tg = _commit(tg.replace(com=tg.com + jnp.array([0.03, 0.02, 0.12])))
+    w, lim = _commit((default_weights(), jnp.asarray(robot.theta_lim)))
+    q_r, info = jax.jit(functools.partial(ik_step, n_iter=N_ITER, report=False))(
+        mx, c, q0, tg, w, theta_lim=lim)
+    assert info is None
+    q_l, _ = _tick(mx, c, q0, tg, w, robot.theta_lim)
+    np.testing.assert_allclose(np.asarray(q_r), np.asarray(q_l), atol=1e-12)
+
+
 def test_bad_jacobian_option_raises():
     robot, mx, c = _setup("chidori")
     q0 = jnp.asarray(robot.qpos0)

@@ -381,7 +381,8 @@ class MjxPlant:
                 weights = ik_lib.default_weights().replace(ang_mom=w_am)
                 q_new, info = ik_lib.ik_step(mx, ikc, ls.q_ik, targets, weights,
                                              config.ik_iterations, params.theta_lim,
-                                             linsolve=config.ik_linsolve)
+                                             linsolve=config.ik_linsolve,
+                                             report=config.record_trajectory)
                 ctrl_walk = q_new[ctrl_qadr]
                 # Fall motion: minimum-jerk to the fall posture over fall_motion_time.
                 entering = gs1.fall_mode & ~gs.fall_mode

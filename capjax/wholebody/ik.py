@@ -370,8 +370,8 @@ _LINSOLVES = {"lapack": _cho_solve_lapack, "unrolled": cho_solve_unrolled}
 
 def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets,
             weights: IKWeights, n_iter: int, theta_lim: Any, *,
-            jacobian: str = "analytic", linsolve: str = "lapack",
-            data: Any = None) -> tuple[jax.Array, IKInfo]:
+            jacobian: str = "analytic", linsolve: str = "lapack", report: bool = True,
+            data: Any = None) -> tuple[jax.Array, IKInfo | None]:
     """One control tick of LM whole-body IK: ``n_iter`` iterations from ``q``.
 
     Args:
@@ -385,10 +385,14 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         linsolve: static, how the LM steps' nv x nv systems are solved: ``"lapack"``
             (``jax.scipy.linalg.cho_solve``) or ``"unrolled"`` (:func:`cho_solve_unrolled`;
             the same step to rounding, a speed setting).
+        report: static; False skips the task errors at the returned posture (one forward
+            kinematics pass of ``n_iter + 1``) and returns ``info = None``; the posture is
+            the same.
         data: optional MJX Data template (``mjx.make_data(mx)``).
 
     Returns:
-        ``(q_new, info)``: the posture after limits and :class:`IKInfo` at ``q_new``.
+        ``(q_new, info)``: the posture after limits and :class:`IKInfo` at ``q_new``
+        (None when ``report`` is False).
     """
     from mujoco import mjx
 
@@ -437,6 +441,13 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         dq2 = solve(H2, WJ2.T @ e2)
         dq = jnp.where(jnp.any(viol), dq2 * free + dq_c, dq)
         return _enforce_limits(K.integrate(qq, dq), c, theta_lim)
+
+    if not report:
+        def update(i, qq):
+            d = fk(qq)
+            e, A = _residual(mx, d, qq, q_tick, targets, root_t, c)
+            return lm_update(qq, d, e, A)
+        return jax.lax.fori_loop(0, n_iter, update, q_tick), None
 
     # n_iter + 1 passes of one body (one FK in the graph): pass i evaluates the tasks at
     # q_i; passes < n_iter update q (the loop index is never batched, so the cond stays a
