@@ -65,7 +65,7 @@ case "${1:-1}" in
     # the IK's unrolled Cholesky against LAPACK's (16,384 pushes x 1 s; same outcome?); the
     # profiles with XLA's command buffers off (every kernel charged to a stage)
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
-  run 150 python3 studies/bench_mjx.py --batches 16384 65536 --duration 0.5 --repeats 1 \
+  run 200 python3 studies/bench_mjx.py --batches 16384 65536 --duration 0.5 --repeats 1 \
       --sweep-cells 0
   run 150 python3 studies/bench_levers.py --directions 128 --impulses 128 --duration 1.0 \
       --variants baseline cholu --no-physics-check --against baseline --out "$OUT/chol"
