@@ -754,6 +754,11 @@ def _mjx_setup(robot: str, table):
                 f"dt x simulation.decimation)")
     kw = {}
     for k, v in sim.items():
+        if cfg_fields[k].type in ("str", str):
+            if not isinstance(v, str):
+                raise ConfigError(f"simulation.{k} = {v!r} must be a string")
+            kw[k] = v
+            continue
         integer = cfg_fields[k].type in ("int", int)
         kw[k] = _num(f"simulation.{k}", v, integer=integer)
         if k in ("duration", "standing_time") and not kw[k] > 0:

@@ -56,6 +56,9 @@ def test_mjx_spec_takes_the_robots_defaults_with_overrides_on_top():
     # phase -> onset uses the plant's standing time (1.0 s)
     _, push = s.grid().inputs(np.arange(s.grid().n_cells))
     np.testing.assert_allclose(push.onset, 1.0 + 0.1 * 1.1 * 0.8)
+    assert s.config.mjx.ik_linsolve == "lapack"
+    u = sweep.load_spec(raw(simulation={"ik_linsolve": "unrolled"}))
+    assert u.config.mjx.ik_linsolve == "unrolled"
     j = sweep.load_spec(raw(robot="jaxon"))  # any robot is accepted
     assert j.params.mass > s.params.mass and j.config.robot == "jaxon"
 
@@ -67,6 +70,8 @@ def test_mjx_spec_takes_the_robots_defaults_with_overrides_on_top():
     ({"duration": -1.0}, "duration"),
     ({"decimation": 1.5}, "decimation"),
     ({"cadence": 1.0}, "cadence"),
+    ({"ik_linsolve": "qr"}, "ik_linsolve"),
+    ({"ik_linsolve": 1.0}, "ik_linsolve"),
 ])
 def test_bad_mjx_simulation_tables_name_the_problem(sim, needle):
     with pytest.raises(ConfigError, match=needle):
