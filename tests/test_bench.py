@@ -59,10 +59,11 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     import types
 
     from capjax import sweep
-    ran = []
+    ran, configs = [], []
 
     def closed(robot, b, duration, repeats, devs, solver=None, **config):
         ran.append(b)
+        configs.append(config)
         if b > 256:
             raise RuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate")
         return dict(steps_per_s=2.0e5, compile_s=1.0, bytes_per_rollout=4096.0)
@@ -76,10 +77,11 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     monkeypatch.setattr(bench, "_fit_batch", lambda mem, devs, n: (1024, 2.0**30))
     monkeypatch.setattr(bench, "_lipm_table", lambda *a: None)
     args = argparse.Namespace(duration=1.0, robot="chidori", c_batch=4, threads=1, repeats=1,
-                              sweep_cells=0)
+                              sweep_cells=0, ik_linsolve="unrolled")
     bench._all(args, ["fit"], [object()])
     out = capsys.readouterr().out
     assert ran == [1024, 512, 256]
+    assert configs == [{"ik_linsolve": "unrolled"}] * 3       # --ik-linsolve reaches the loop
     assert "largest batch that fits: 1024" in out and "retrying at 256" in out
     assert re.search(r"^\s+256\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out
 
