@@ -290,6 +290,7 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
 # ---- command line ---------------------------------------------------------------------------
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
+    from capjax.wholebody.ik import LINSOLVES
     ap.add_argument("--plant", choices=["all", "lipm", "mjx", "mjx-bare", "c-mujoco", "profile",
                                         "profile-loop"],
                     default="all",
@@ -325,7 +326,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--sensors", action="store_true",
                     help="evaluate the robot's sensors (IMU) in every physics benchmark (off by "
                          "default, as in sweeps: nothing reads them; see SolverSettings.sensors)")
-    ap.add_argument("--ik-linsolve", choices=["lapack", "unrolled"], default="lapack",
+    ap.add_argument("--ik-linsolve", choices=LINSOLVES, default="lapack",
                     help="how the closed loop's IK solves its LM steps (MjxConfig.ik_linsolve)")
 
 

@@ -39,6 +39,7 @@ from capjax.errors import ConfigError
 from capjax.plants.lipm import Record, initial_record_fields, update_record_fields
 from capjax.push import push_force
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
+from capjax.wholebody.ik import LINSOLVES
 
 
 #: MjxConfig fields that a robot's spec may set (its ``[loop]`` table, robots.LOOP_KEYS):
@@ -119,9 +120,9 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
-        if self.ik_linsolve not in ("lapack", "unrolled"):
-            raise ConfigError(f"MjxConfig.ik_linsolve = {self.ik_linsolve!r} must be 'lapack' "
-                              f"or 'unrolled'")
+        if self.ik_linsolve not in LINSOLVES:
+            raise ConfigError(f"MjxConfig.ik_linsolve = {self.ik_linsolve!r} must be one of "
+                              f"{list(LINSOLVES)}")
         for k in ("force_diff_time", "ankle_damping_time"):
             if not getattr(self, k) > 0.0:
                 raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be > 0")

@@ -334,7 +334,8 @@ def cho_solve_unrolled(H: jax.Array, b: jax.Array) -> jax.Array:
     multiplies, adds and square roots only, so that under ``vmap`` XLA fuses it into a
     few elementwise kernels over the batch instead of calling the batched LAPACK /
     cuSOLVER and cuBLAS triangular-solve kernels, which are slow for many tiny matrices
-    (the batched 20 x 20 factorisations were a fifth of the closed loop's GPU time).
+    (on an H100 the IK's two batched 20 x 20 solves took a tenth of the closed loop's
+    kernel time).
     Also keeps the IK out of jaxlib's CPU LAPACK thread pool (``capjax.parallel``).
     Cost: O(n^2) operations in the graph (compile time grows with n^2).
     """
@@ -366,6 +367,8 @@ def _cho_solve_lapack(H: jax.Array, b: jax.Array) -> jax.Array:
 
 
 _LINSOLVES = {"lapack": _cho_solve_lapack, "unrolled": cho_solve_unrolled}
+#: The values of ``ik_step``'s ``linsolve`` (and ``MjxConfig.ik_linsolve``).
+LINSOLVES = tuple(_LINSOLVES)
 
 
 def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets,
@@ -398,8 +401,8 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
 
     if jacobian not in ("analytic", "jacfwd"):
         raise ConfigError(f"ik_step jacobian = {jacobian!r} must be 'analytic' or 'jacfwd'")
-    if linsolve not in _LINSOLVES:
-        raise ConfigError(f"ik_step linsolve = {linsolve!r} must be one of {sorted(_LINSOLVES)}")
+    if linsolve not in LINSOLVES:
+        raise ConfigError(f"ik_step linsolve = {linsolve!r} must be one of {list(LINSOLVES)}")
     solve = _LINSOLVES[linsolve]
     c = robot_consts
     d0 = mjx.make_data(mx) if data is None else data
@@ -442,16 +445,10 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         dq = jnp.where(jnp.any(viol), dq2 * free + dq_c, dq)
         return _enforce_limits(K.integrate(qq, dq), c, theta_lim)
 
-    if not report:
-        def update(i, qq):
-            d = fk(qq)
-            e, A = _residual(mx, d, qq, q_tick, targets, root_t, c)
-            return lm_update(qq, d, e, A)
-        return jax.lax.fori_loop(0, n_iter, update, q_tick), None
-
     # n_iter + 1 passes of one body (one FK in the graph): pass i evaluates the tasks at
     # q_i; passes < n_iter update q (the loop index is never batched, so the cond stays a
-    # branch under vmap); the last pass only yields the errors at the returned q.
+    # branch under vmap); the last pass only yields the errors at the returned q, and is
+    # left out without ``report``.
     def body(i, carry):
         qq, _ = carry
         d = fk(qq)
@@ -463,7 +460,9 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
 
     n_e = _ROWS_TASK + nv
     init = (q_tick, jnp.zeros(n_e + 4, dtype))
-    q_new, rows = jax.lax.fori_loop(0, n_iter + 1, body, init)
+    q_new, rows = jax.lax.fori_loop(0, n_iter + int(report), body, init)
+    if not report:
+        return q_new, None
     e = rows[:n_e]
     info = IKInfo(
         sole_pos_err=jnp.stack([jnp.linalg.norm(e[0:3]), jnp.linalg.norm(e[6:9])]),
