@@ -37,8 +37,10 @@ _KV = re.compile(r"(\w+)=(\d+)")
 
 #: MJX functions whose callees name the part of the pipeline (``fwd_position`` calls
 #: ``kinematics``, ``crb``, ``collision``, ``make_constraint``, ...; ``forward`` calls
-#: ``solve``).
-_PIPELINE = {"step", "forward", "fwd_position", "fwd_velocity", "fwd_actuation",
+#: ``solve``). MJX 4.1 moved ``forward``'s body into a private ``_forward`` (which
+#: ``rungekutta4`` also calls); a leading underscore is dropped from the label, so kernels
+#: of the constraint solver read ``forward/solve`` under either version.
+_PIPELINE = {"step", "forward", "_forward", "fwd_position", "fwd_velocity", "fwd_actuation",
              "fwd_acceleration", "euler", "implicit", "rungekutta4"}
 _WRAPPERS = {"named_scope.<locals>.wrapper", "wrapper"}
 #: Instructions that only hold other kernels (their own trace events would count twice).
@@ -86,8 +88,8 @@ def _parts(tables) -> dict[int, str]:
         idx = max((i for i, c in enumerate(chain) if c[0] in _PIPELINE), default=None)
         own = [c for c in chain if c[2]]
         if idx is not None:
-            out[fid] = f"{chain[idx][0]}/{chain[idx + 1][0]}" if idx + 1 < len(chain) \
-                else chain[idx][0]
+            name = chain[idx][0].lstrip("_")
+            out[fid] = f"{name}/{chain[idx + 1][0]}" if idx + 1 < len(chain) else name
         elif own:
             out[fid] = f"capjax {own[-1][1]}"
         else:

@@ -136,6 +136,48 @@ def test_profile_charges_instructions_to_mjx_functions():
     assert profile._union_ns([(0, 10), (5, 12), (20, 25)]) == pytest.approx(17)
 
 
+def _stack_hlo(funcs):
+    """An HLO module text whose one kernel sits under the Python stack ``funcs`` (root
+    first; (function, file) pairs), in XLA's table layout (parent ids printed one above)."""
+    files = sorted({f for _, f in funcs})
+    rows = ["HloModule jit_roll", "", "FileNames"]
+    rows += [f'{i + 1} "/x/{f}"' for i, f in enumerate(files)]
+    rows += ["", "FunctionNames"] + [f'{i + 1} "{fn}"' for i, (fn, _) in enumerate(funcs)]
+    rows += ["", "FileLocations"] + [
+        f"{i + 1} {{file_name_id={files.index(f) + 1} function_name_id={i + 1} line=1 "
+        f"end_line=1 column=1 end_column=2}}" for i, (_, f) in enumerate(funcs)]
+    rows += ["", "StackFrames"] + [f"{i + 1} {{file_location_id={i + 1} parent_frame_id={i + 1}}}"
+                                   for i in range(len(funcs))]
+    rows += ["", "ENTRY %main {",
+             f'  ROOT %fusion.1 = f32[4]{{0}} fusion(%p), kind=kLoop, metadata={{op_name="x" '
+             f'stack_frame_id={len(funcs)}}}', "}"]
+    return "\n".join(rows) + "\n"
+
+
+_W = ("named_scope.<locals>.wrapper", "mujoco/mjx/_src/forward.py")
+
+
+@pytest.mark.parametrize("funcs, part", [
+    # mujoco-mjx 3.x: forward calls the solver itself
+    ([("roll", "capjax/bench.py"), ("forward", "mujoco/mjx/_src/forward.py"), _W,
+      ("solve", "mujoco/mjx/_src/solver.py"), ("_linesearch", "mujoco/mjx/_src/solver.py")],
+     "forward/solve"),
+    # mujoco-mjx 4.1: forward -> _forward -> solve (the private helper is not a callee)
+    ([("roll", "capjax/bench.py"), ("step", "mujoco/mjx/_src/forward.py"), _W,
+      ("forward", "mujoco/mjx/_src/forward.py"), _W, ("_forward", "mujoco/mjx/_src/forward.py"),
+      _W, ("solve", "mujoco/mjx/_src/solver.py"), ("_linesearch", "mujoco/mjx/_src/solver.py")],
+     "forward/solve"),
+    ([("roll", "capjax/bench.py"), ("forward", "mujoco/mjx/_src/forward.py"),
+      ("_forward", "mujoco/mjx/_src/forward.py"), ("fwd_position", "mujoco/mjx/_src/forward.py"),
+      _W, ("kinematics", "mujoco/mjx/_src/smooth.py")], "fwd_position/kinematics"),
+    ([("roll", "capjax/bench.py"), ("ik_step", "capjax/wholebody/ik.py"),
+      ("cholesky", "jax/_src/lax/linalg.py")], "capjax ik.py"),
+])
+def test_profile_part_across_mjx_versions(funcs, part):
+    from capjax import profile
+    assert profile.hlo_metadata(_stack_hlo(funcs))["fusion.1"] == ("x", part)
+
+
 def test_bench_profile_prints_kernel_shares(capsys):
     """A real trace of two bare MJX worlds on the CPU: every stage of the step shows up and
     the shares are of measured kernel time."""
