@@ -254,14 +254,15 @@ def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None, solver=None) ->
 
 
 def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
-                chunk=None) -> dict:
+                chunk=None, **config) -> dict:
     """Wall time of a full-body sweep of ``n_cells`` random pushes (direction, impulse
     0-38 N s, onset phase of the first right single support; 0.1 s; ``duration`` s
     rollouts), chunk chosen to fit the device (:func:`capjax.sweep.choose_chunk`) unless
-    given: dict(setup_s, compile_s, run_s, wall_s, cells_per_s, chunk, note, n_fell)."""
+    given; ``config``: more ``[simulation]`` (MjxConfig) fields. dict(setup_s, compile_s,
+    run_s, wall_s, cells_per_s, chunk, note, n_fell)."""
     from capjax import sweep
     raw = {"name": "bench_sweep", "robot": robot_name, "plant": "mjx", "seed": 0,
-           "simulation": {"duration": float(duration)},
+           "simulation": {"duration": float(duration), **config},
            "gait": {"step_time": 1.2, "ds_ratio": 0.2},
            "params": {"strategies": {"fall_mode": 0.0}},
            "push": {"duration": 0.1, "height": 1.0, "support": "right", "step": 0},
@@ -527,7 +528,8 @@ def _all(args, batches, devs):
     _lipm_table(argparse.Namespace(**{**vars(args), "duration": 4.0}),
                 [b for b in batches if b != "fit"] or [1024], devs)
     if args.sweep_cells > 0:
-        s = bench_sweep(args.robot, args.sweep_cells, args.sweep_duration, devs)
+        s = bench_sweep(args.robot, args.sweep_cells, args.sweep_duration, devs,
+                        **_loop_config(args))
         print(f"full-body sweep of {s['n_cells']:,} pushes x {args.sweep_duration:g} s "
               f"({args.robot}): wall {s['wall_s']:.1f} s = plant setup {s['setup_s']:.1f} s + "
               f"compile {s['compile_s']:.1f} s + run {s['run_s']:.1f} s "

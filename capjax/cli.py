@@ -19,6 +19,7 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -64,7 +65,15 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     _add_host_options(p)
 
 
+def _add_cache_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--compile-cache", default=None, metavar="DIR|off",
+                   help="keep compiled executables in DIR between runs (default: env "
+                        "CAPJAX_COMPILE_CACHE, else JAX_COMPILATION_CACHE_DIR, else "
+                        "~/.cache/capjax/xla); 'off' compiles afresh")
+
+
 def _add_host_options(p: argparse.ArgumentParser) -> None:
+    _add_cache_option(p)
     g = p.add_argument_group("several hosts (jax.distributed; run the same command on each)")
     g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
                    help="address of process 0 (or 'auto' on SLURM/Open MPI); env "
@@ -171,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="act on a detected fall (stop walking, bend the knees); default: "
                         "detection recorded only, as in the default study")
     p.add_argument("--no-gl", action="store_true", help="matplotlib views only (no OpenGL)")
+    _add_cache_option(p)
 
     p = sub.add_parser("plot", help="figures of a results.nc (and boundary.nc beside it)",
                        description="Make every figure RESULTS supports (PNG and PDF). A "
@@ -230,8 +240,17 @@ def _timing_line(what, ds) -> str:
     setup = a.get("setup_time_s", 0.0)
     setup = f"plant setup {setup:.2f} s, " if setup else ""
     fmt = ",.0f" if rate >= 100 else ".3g"
-    return (f"{what}: {setup}compile {a['compile_time_s']:.2f} s, run {a['run_time_s']:.2f} s "
-            f"({rate:{fmt}} {unit}) on {a['device']}")
+    return (f"{what}: {setup}compile {a['compile_time_s']:.2f} s{_cache_note()}, run "
+            f"{a['run_time_s']:.2f} s ({rate:{fmt}} {unit}) on {a['device']}")
+
+
+def _cache_note() -> str:
+    import jax
+    path = jax.config.jax_compilation_cache_dir
+    if not path:
+        return ""
+    home = os.path.expanduser("~")
+    return f" (cache {'~' + path[len(home):] if path.startswith(home + os.sep) else path})"
 
 
 def _region_line(ds) -> str | None:
@@ -504,6 +523,15 @@ def main(argv=None) -> int:
     parallel.initialize_distributed(getattr(args, "coordinator", None),
                                     getattr(args, "num_processes", None),
                                     getattr(args, "process_id", None))
+    if hasattr(args, "compile_cache"):  # the commands that compile
+        try:
+            parallel.use_compile_cache(args.compile_cache)
+        except Exception as e:  # noqa: BLE001 - reported below as a usage error
+            from capjax.errors import CapjaxError
+            if not isinstance(e, CapjaxError):
+                raise
+            print(f"capjax: error: {e}", file=sys.stderr)
+            return 2
     from capjax.errors import CapjaxError
     from capjax.sweep import SweepInterrupted
     try:

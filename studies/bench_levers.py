@@ -1,7 +1,8 @@
 """Speed levers of the full-body closed loop, each measured and checked for accuracy.
 
 For every variant (solver iterations, line-search iterations, solver, IK iterations per
-tick, control decimation, scan unrolling, a longer physics step) this runs the same fixed
+tick, the IK's linear solve (``cholu``), control decimation, scan unrolling, a longer
+physics step) this runs the same fixed
 set of pushes (``--directions`` x ``--impulses`` 0.1 s pushes at mid right single
 support, ``--duration`` s rollouts, CHIDORI) as one batch through the sweep's executable,
 and prints its compile time and closed-loop physics steps per second. Accuracy, per

@@ -1,9 +1,14 @@
+import os
+
 import jax
 import pytest
 
 # Closed-form and finite-difference checks run in float64; rollouts choose their dtype
 # through LipmConfig.dtype.
 jax.config.update("jax_enable_x64", True)
+# The command's persistent compilation cache (on by default for users) stays off in tests
+# run in this process; test_cli's cache test turns it on in subprocesses of its own.
+os.environ.setdefault("CAPJAX_COMPILE_CACHE", "off")
 
 
 @pytest.fixture(scope="session")

@@ -76,12 +76,21 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     monkeypatch.setattr(bench, "bench_mjx_closed", closed)
     monkeypatch.setattr(bench, "_fit_batch", lambda mem, devs, n: (1024, 2.0**30))
     monkeypatch.setattr(bench, "_lipm_table", lambda *a: None)
+    swept = []
+
+    def sweep_stub(robot, n, duration, devs, **config):
+        swept.append((n, duration, config))
+        return dict(n_cells=n, wall_s=3.0, setup_s=0.0, compile_s=2.0, run_s=1.0,
+                    cells_per_s=n / 1.0, note="chunk 3", n_fell=1, n_diverged=0)
+
+    monkeypatch.setattr(bench, "bench_sweep", sweep_stub)
     args = argparse.Namespace(duration=1.0, robot="chidori", c_batch=4, threads=1, repeats=1,
-                              sweep_cells=0, ik_linsolve="unrolled")
+                              sweep_cells=3, sweep_duration=2.0, ik_linsolve="unrolled")
     bench._all(args, ["fit"], [object()])
     out = capsys.readouterr().out
     assert ran == [1024, 512, 256]
     assert configs == [{"ik_linsolve": "unrolled"}] * 3       # --ik-linsolve reaches the loop
+    assert swept == [(3, 2.0, {"ik_linsolve": "unrolled"})]   # ... and the timed sweep
     assert "largest batch that fits: 1024" in out and "retrying at 256" in out
     assert re.search(r"^\s+256\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out
 

@@ -125,3 +125,39 @@ def test_python_dash_m_capjax_is_the_command():
     out = subprocess.run([sys.executable, "-m", "capjax", "--help"], capture_output=True, text=True,
                          check=True).stdout
     assert "usage: capjax" in out and "sweep" in out
+
+
+def test_compile_cache_keeps_executables_between_runs(spec_file, tmp_path):
+    """Two processes run the same tiny sweep with --compile-cache DIR: the first fills DIR,
+    the second finds every executable there (nothing new written) and gets the same
+    results; the timing line names the cache; 'off' names none."""
+    import os
+    import subprocess
+    import sys
+    cache = tmp_path / "xla"
+    env = {**os.environ, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0"}
+    env.pop("CAPJAX_COMPILE_CACHE", None)
+
+    def run(out, *extra):
+        r = subprocess.run([sys.executable, "-m", "capjax", "sweep", str(spec_file), "--out",
+                            str(tmp_path / out), "--no-boundary", "--no-plots", *RUN, *extra],
+                           capture_output=True, text=True, env=env)
+        assert r.returncode == 0, r.stderr
+        return r.stdout
+
+    first = run("a", "--compile-cache", str(cache))
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries and f"(cache {cache})" in first
+    second = run("b", "--compile-cache", str(cache))
+    assert sorted(p.name for p in cache.iterdir()) == entries and f"(cache {cache})" in second
+    a, b = (results.load_results(tmp_path / d / "results.nc") for d in "ab")
+    np.testing.assert_array_equal(a["margin"].values, b["margin"].values)
+    assert "(cache" not in run("c", "--compile-cache", "off")
+
+
+def test_compile_cache_that_cannot_be_made_is_an_error(spec_file, tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert cli.main(["sweep", str(spec_file), "--compile-cache", str(blocker / "x")]) == 2
+    err = capsys.readouterr().err
+    assert "--compile-cache" in err and "writable directory or 'off'" in err

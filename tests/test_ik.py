@@ -367,13 +367,16 @@ def test_unrolled_linsolve_gives_the_same_ik_steps():
     tg = _targets(robot, mx, q0)
     tg = tg.replace(com=tg.com + jnp.array([0.02, 0.0, 0.15]))
     w, lim = _commit((default_weights(), jnp.asarray(robot.theta_lim)))
-    step_u = jax.jit(functools.partial(ik_step, n_iter=N_ITER, linsolve="unrolled"))
-    q_u = q0
-    for _ in range(4):
-        q_u, info_u = step_u(mx, c, q_u, _commit(tg), w, theta_lim=lim)
-    q_l, infos = _run(mx, c, q0, tg, w, robot.theta_lim, 4)
-    np.testing.assert_allclose(np.asarray(q_u), np.asarray(q_l), atol=1e-9)
-    np.testing.assert_allclose(float(info_u.com_err), float(infos[-1].com_err), atol=1e-9)
+    out = {}
+    for name in ("unrolled", "lapack"):
+        step = jax.jit(functools.partial(ik_step, n_iter=N_ITER, linsolve=name))
+        q = q0
+        for _ in range(4):
+            q, info = step(mx, c, q, _commit(tg), w, theta_lim=lim)
+        out[name] = (np.asarray(q), float(info.com_err))
+    np.testing.assert_allclose(out["unrolled"][0], out["lapack"][0], atol=1e-9)
+    np.testing.assert_allclose(out["unrolled"][1], out["lapack"][1], atol=1e-9)
+    assert not np.allclose(out["lapack"][0], np.asarray(q0), atol=1e-3)  # the IK moved
 
 
 def test_without_report_the_same_posture():
