@@ -207,6 +207,53 @@ def test_mjx_matches_c(robot):
     assert err < MJX_QPOS_TOL, f"{robot.name}: MJX vs C max |qpos error| = {err:.3g}"
 
 
+def _start_states(robot):
+    """The nominal standing state, and one with a joint pressed past its limit (an active
+    limit row: start_data's fallback to a full mjx.forward)."""
+    m = robot.mj_model
+    out = []
+    for past_limit in (False, True):
+        d = mujoco.MjData(m)
+        d.qpos[:] = robot.qpos0
+        d.ctrl[:] = robot.ctrl0
+        if past_limit:
+            j = int(np.nonzero(m.jnt_limited)[0][-1])
+            d.qpos[m.jnt_qposadr[j]] = m.jnt_range[j, 1] + 0.01
+        mujoco.mj_forward(m, d)
+        out.append(d)
+    return out
+
+
+def test_start_data_matches_an_mjx_forward(robot):
+    """The rollouts' start state (C MuJoCo's, with its contact forces moved into MJX's
+    contact slots) reads as MJX's own forward pass does: the same slots, and the
+    estimator's sole forces, ZMP and contact flags at tick 0 (C's constraint solution
+    against MJX's, both converged at rest: measured 3-5 mN of ~300-1000 N)."""
+    import jax
+    from mujoco import mjx
+
+    from capjax.plants.mjx import start_data
+    from capjax.wholebody import estimation as est
+    with jax.enable_x64(False):
+        mx = robots.mjx_model(robot)
+        layout = est.contact_layout(robot, mx)
+        consts = est.EstimatorConsts.from_robot(robot)
+        for d in _start_states(robot):
+            assert d.ncon > 0
+            new = start_data(mx, robot.mj_model, d)
+            ref = jax.jit(mjx.forward)(mx, mjx.put_data(robot.mj_model, d))
+            np.testing.assert_array_equal(np.asarray(new._impl.contact.geom),
+                                          np.asarray(ref._impl.contact.geom))
+            e_new, e_ref = (est.estimate(mx, x, consts, layout, 3.0) for x in (new, ref))
+            f_ref = np.asarray(e_ref.sole_force)
+            assert f_ref.sum() > 0.5 * consts.weight          # standing on its soles
+            np.testing.assert_allclose(np.asarray(e_new.sole_force), f_ref, rtol=1e-4, atol=0.05)
+            np.testing.assert_allclose(np.asarray(e_new.zmp), np.asarray(e_ref.zmp), atol=1e-5)
+            assert np.array_equal(np.asarray(e_new.contact), np.asarray(e_ref.contact))
+            assert bool(e_new.fall_contact) == bool(e_ref.fall_contact)
+            np.testing.assert_allclose(np.asarray(new.qpos), d.qpos, atol=1e-6)
+
+
 # ---- errors --------------------------------------------------------------------------
 def _spec_copy(tmp_path: Path, name: str, old: str, new: str) -> Path:
     src = robots.ROBOTS_DIR / name / "spec.toml"

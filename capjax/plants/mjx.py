@@ -208,6 +208,47 @@ class LoopState:
     ankle_side: jax.Array
 
 
+def start_data(mx, m, d):
+    """MJX Data of the C MuJoCo state ``d`` (after ``mj_forward``) with MJX's contact layout.
+
+    ``mjx.put_data`` keeps C MuJoCo's contact order, while a rollout's state carries MJX's
+    fixed contact slots, which the estimator's tick-0 reading of the sole forces indexes.
+    One ``mjx.collision`` pass gives the slots (geoms, positions, frames); each C contact's
+    pyramid forces (``efc_force``, 4 rows for condim 3) are copied into the rows of the slot
+    holding the same geom pair at the same point. The rest of the constraint data is
+    recomputed by the first ``mjx.step``. This avoids compiling an unbatched
+    ``mjx.forward`` (8-10 s on a 2-core CPU, ~12 s on an H200, in every fresh process).
+    States with other active constraints (joint limits, equalities), other cones or condims,
+    or a contact without a matching slot fall back to that ``mjx.forward``.
+    """
+    import mujoco
+    from mujoco import mjx
+    dp = mjx.put_data(m, d)
+    dc = jax.jit(mjx.collision)(mx, dp)
+    c = dc._impl.contact  # noqa: SLF001
+    geom, pos, addr, dim = (np.asarray(x) for x in (c.geom, c.pos, c.efc_address, c.dim))
+    contact_rows = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL)
+    simple = (int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
+              and d.nefc == 4 * d.ncon and bool(np.all(d.efc_type == contact_rows)))
+    force = np.zeros(dc._impl.efc_force.shape, np.float32)  # noqa: SLF001
+    taken = set()
+    for i in range(d.ncon if simple else 0):
+        ci = d.contact[i]
+        pair = sorted(int(g) for g in ci.geom)
+        slots = [j for j in range(len(geom))
+                 if sorted(int(g) for g in geom[j]) == pair and j not in taken]
+        j = min(slots, key=lambda j: float(np.linalg.norm(pos[j] - ci.pos)), default=None)
+        if (j is None or ci.dim != 3 or dim[j] != 3 or addr[j] < 0
+                or np.linalg.norm(pos[j] - ci.pos) > 1e-5):
+            simple = False
+            break
+        taken.add(j)
+        force[addr[j]:addr[j] + 4] = d.efc_force[ci.efc_address:ci.efc_address + 4]
+    if not simple:
+        return jax.jit(mjx.forward)(mx, dp)
+    return dc.replace(_impl=dc._impl.replace(efc_force=jnp.asarray(force)))  # noqa: SLF001
+
+
 class MjxPlant:
     """A robot prepared for closed-loop rollouts (host object: model, indices, layout).
 
@@ -233,8 +274,7 @@ class MjxPlant:
         d.qpos[:] = r.qpos0
         d.ctrl[:] = r.ctrl0
         mujoco.mj_forward(m, d)
-        # One MJX forward pass so the contact slots follow MJX's own (static) layout.
-        self.d0 = jax.jit(mjx.forward)(self.mx, mjx.put_data(m, d))
+        self.d0 = start_data(self.mx, m, d)
         self.qpos0 = np.asarray(r.qpos0)
         self.ctrl_qadr = np.asarray(r.qpos_adr)[np.argsort(np.asarray(r.actuator_id))]
         self.ctrl_fall = np.asarray(r.ctrl_fall)

@@ -27,7 +27,9 @@ class ContactLayout:
 
 
 def contact_layout(robot, mx) -> ContactLayout:
-    """Run one ``mjx.forward`` on the host and map contact slots to the robot's geoms."""
+    """Map MJX's (static) contact slots to the robot's geoms, from one ``mjx.collision``
+    pass (which geoms a slot holds does not depend on the state; collision alone compiles in
+    about a second where a whole ``mjx.forward`` took 8-10 s on a 2-core CPU)."""
     import mujoco
     from mujoco import mjx
 
@@ -35,7 +37,7 @@ def contact_layout(robot, mx) -> ContactLayout:
     d = mujoco.MjData(m)
     d.qpos[:] = robot.qpos0
     mujoco.mj_forward(m, d)
-    dx = jax.jit(mjx.forward)(mx, mjx.put_data(m, d))
+    dx = jax.jit(mjx.collision)(mx, mjx.put_data(m, d))
     geoms = np.asarray(dx._impl.contact.geom)  # (ncon, 2)  # noqa: SLF001
     other = np.where(geoms[:, 0] == robot.floor_geom_id, geoms[:, 1], geoms[:, 0])
     left = tuple(int(i) for i in np.nonzero(np.isin(other, robot.sole_geom_ids[0]))[0])
