@@ -523,18 +523,11 @@ def main(argv=None) -> int:
     parallel.initialize_distributed(getattr(args, "coordinator", None),
                                     getattr(args, "num_processes", None),
                                     getattr(args, "process_id", None))
-    if hasattr(args, "compile_cache"):  # the commands that compile
-        try:
-            parallel.use_compile_cache(args.compile_cache)
-        except Exception as e:  # noqa: BLE001 - reported below as a usage error
-            from capjax.errors import CapjaxError
-            if not isinstance(e, CapjaxError):
-                raise
-            print(f"capjax: error: {e}", file=sys.stderr)
-            return 2
     from capjax.errors import CapjaxError
     from capjax.sweep import SweepInterrupted
     try:
+        if hasattr(args, "compile_cache"):  # the commands that compile
+            parallel.use_compile_cache(args.compile_cache)
         if args.command == "bench":
             from capjax import bench
             bench.run(args)

@@ -241,6 +241,7 @@ def test_start_data_matches_an_mjx_forward(robot):
         for d in _start_states(robot):
             assert d.ncon > 0
             new = start_data(mx, robot.mj_model, d)
+            assert est.contact_layout(robot, mx, new) == layout  # the plant's path
             ref = jax.jit(mjx.forward)(mx, mjx.put_data(robot.mj_model, d))
             np.testing.assert_array_equal(np.asarray(new._impl.contact.geom),
                                           np.asarray(ref._impl.contact.geom))

@@ -221,32 +221,40 @@ def start_data(mx, m, d):
     States with other active constraints (joint limits, equalities), other cones or condims,
     or a contact without a matching slot fall back to that ``mjx.forward``.
     """
-    import mujoco
     from mujoco import mjx
     dp = mjx.put_data(m, d)
     dc = jax.jit(mjx.collision)(mx, dp)
-    c = dc._impl.contact  # noqa: SLF001
-    geom, pos, addr, dim = (np.asarray(x) for x in (c.geom, c.pos, c.efc_address, c.dim))
-    contact_rows = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL)
-    simple = (int(m.opt.cone) == int(mujoco.mjtCone.mjCONE_PYRAMIDAL)
-              and d.nefc == 4 * d.ncon and bool(np.all(d.efc_type == contact_rows)))
-    force = np.zeros(dc._impl.efc_force.shape, np.float32)  # noqa: SLF001
-    taken = set()
-    for i in range(d.ncon if simple else 0):
-        ci = d.contact[i]
-        pair = sorted(int(g) for g in ci.geom)
-        slots = [j for j in range(len(geom))
-                 if sorted(int(g) for g in geom[j]) == pair and j not in taken]
-        j = min(slots, key=lambda j: float(np.linalg.norm(pos[j] - ci.pos)), default=None)
-        if (j is None or ci.dim != 3 or dim[j] != 3 or addr[j] < 0
-                or np.linalg.norm(pos[j] - ci.pos) > 1e-5):
-            simple = False
-            break
-        taken.add(j)
-        force[addr[j]:addr[j] + 4] = d.efc_force[ci.efc_address:ci.efc_address + 4]
-    if not simple:
+    force = _forces_in_slots(m, d, dc._impl.contact, dc._impl.efc_force.shape)  # noqa: SLF001
+    if force is None:
         return jax.jit(mjx.forward)(mx, dp)
     return dc.replace(_impl=dc._impl.replace(efc_force=jnp.asarray(force)))  # noqa: SLF001
+
+
+def _forces_in_slots(m, d, contact, shape):
+    """C MuJoCo's pyramid contact forces of ``d`` in the efc rows of MJX's ``contact``
+    slots, or None where the state is not pyramidal condim-3 contacts only, or a contact
+    has no slot of the same geom pair within 10 um."""
+    import mujoco
+    contact_rows = int(mujoco.mjtConstraint.mjCNSTR_CONTACT_PYRAMIDAL)
+    if (int(m.opt.cone) != int(mujoco.mjtCone.mjCONE_PYRAMIDAL) or d.nefc != 4 * d.ncon
+            or not np.all(d.efc_type == contact_rows)):
+        return None
+    geom, pos, addr, dim = (np.asarray(x) for x in (contact.geom, contact.pos,
+                                                    contact.efc_address, contact.dim))
+    pairs = [sorted(int(g) for g in gj) for gj in geom]
+    force = np.zeros(shape, np.float32)
+    taken = set()
+    for i in range(d.ncon):
+        ci = d.contact[i]
+        pair = sorted(int(g) for g in ci.geom)
+        dist = {j: float(np.linalg.norm(pos[j] - ci.pos)) for j in range(len(geom))
+                if pairs[j] == pair and j not in taken}
+        j = min(dist, key=dist.get, default=None)
+        if j is None or dist[j] > 1e-5 or ci.dim != 3 or dim[j] != 3 or addr[j] < 0:
+            return None
+        taken.add(j)
+        force[addr[j]:addr[j] + 4] = d.efc_force[ci.efc_address:ci.efc_address + 4]
+    return force
 
 
 class MjxPlant:
@@ -266,7 +274,6 @@ class MjxPlant:
         self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
         r = self.robot
         self.mx = mjx.put_model(r.mj_model)
-        self.layout = est_lib.contact_layout(r, self.mx)
         self.est_consts = est_lib.EstimatorConsts.from_robot(r)
         self.ik_consts = ik_lib.ik_constants(r)
         m = r.mj_model
@@ -275,6 +282,7 @@ class MjxPlant:
         d.ctrl[:] = r.ctrl0
         mujoco.mj_forward(m, d)
         self.d0 = start_data(self.mx, m, d)
+        self.layout = est_lib.contact_layout(r, self.mx, self.d0)
         self.qpos0 = np.asarray(r.qpos0)
         self.ctrl_qadr = np.asarray(r.qpos_adr)[np.argsort(np.asarray(r.actuator_id))]
         self.ctrl_fall = np.asarray(r.ctrl_fall)

@@ -26,18 +26,22 @@ class ContactLayout:
     fall: tuple[int, ...]
 
 
-def contact_layout(robot, mx) -> ContactLayout:
-    """Map MJX's (static) contact slots to the robot's geoms, from one ``mjx.collision``
-    pass (which geoms a slot holds does not depend on the state; collision alone compiles in
-    about a second where a whole ``mjx.forward`` took 8-10 s on a 2-core CPU)."""
-    import mujoco
-    from mujoco import mjx
+def contact_layout(robot, mx, data=None) -> ContactLayout:
+    """Map MJX's (static) contact slots to the robot's geoms. ``data``: MJX Data already in
+    MJX's contact layout (the plant passes its start state); default: one ``mjx.collision``
+    pass at the nominal posture (which geoms a slot holds does not depend on the state;
+    collision alone compiles in about a second where a whole ``mjx.forward`` took 8-10 s on
+    a 2-core CPU)."""
+    dx = data
+    if dx is None:
+        import mujoco
+        from mujoco import mjx
 
-    m = robot.mj_model
-    d = mujoco.MjData(m)
-    d.qpos[:] = robot.qpos0
-    mujoco.mj_forward(m, d)
-    dx = jax.jit(mjx.collision)(mx, mjx.put_data(m, d))
+        m = robot.mj_model
+        d = mujoco.MjData(m)
+        d.qpos[:] = robot.qpos0
+        mujoco.mj_forward(m, d)
+        dx = jax.jit(mjx.collision)(mx, mjx.put_data(m, d))
     geoms = np.asarray(dx._impl.contact.geom)  # (ncon, 2)  # noqa: SLF001
     other = np.where(geoms[:, 0] == robot.floor_geom_id, geoms[:, 1], geoms[:, 0])
     left = tuple(int(i) for i in np.nonzero(np.isin(other, robot.sole_geom_ids[0]))[0])
