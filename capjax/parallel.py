@@ -171,10 +171,15 @@ def use_compile_cache(setting: str | None = None) -> str | None:
     directory in use (None: off). Must run before the process's first compile: JAX fixes
     the cache at its first compile. A second run of the embedded default full-body sweep on
     a 2-core CPU: plant setup 11.9 -> 3.8 s, compile 41.0 -> 14.4 s (the cache holds only
-    XLA's part; tracing remains); on an H200 the 10,000-push sweep 66.5 -> 32.1 s."""
+    XLA's part; tracing remains); on an H100 the 10,000-push sweep 44.0 -> 29.7 s."""
+    source = "--compile-cache"
     if setting is None:
-        setting = (os.environ.get("CAPJAX_COMPILE_CACHE")
-                   or os.environ.get("JAX_COMPILATION_CACHE_DIR") or default_compile_cache_dir())
+        for var in ("CAPJAX_COMPILE_CACHE", "JAX_COMPILATION_CACHE_DIR"):
+            if os.environ.get(var):
+                setting, source = os.environ[var], var
+                break
+        else:
+            setting, source = default_compile_cache_dir(), "the default compile cache"
     if str(setting).lower() in ("off", "none", "0", ""):
         jax.config.update("jax_compilation_cache_dir", None)
         return None
@@ -183,7 +188,7 @@ def use_compile_cache(setting: str | None = None) -> str | None:
         os.makedirs(path, exist_ok=True)
     except OSError as e:
         from capjax.errors import ConfigError
-        raise ConfigError(f"--compile-cache {setting!r}: cannot create the directory ({e}); "
+        raise ConfigError(f"{source} {setting!r}: cannot create the directory ({e}); "
                           f"give a writable directory or 'off'") from e
     jax.config.update("jax_compilation_cache_dir", path)
     return path
