@@ -219,3 +219,22 @@ def test_fit_batch_leaves_headroom_for_xla(monkeypatch):
     assert b == 2 ** 19  # the H100 case: 2^20 needed ~42 KiB per rollout and did not fit
     monkeypatch.setattr(sweep, "device_memory", lambda d: None)
     assert bench._fit_batch(kib, [object()], 1) == (None, None)
+
+
+def test_bench_linsolve_prints_every_solve(capsys):
+    """studies/bench_linsolve.py: a row per IK linsolve, each agreeing with LAPACK's."""
+    import importlib.util
+    import pathlib
+
+    from capjax.wholebody.ik import LINSOLVES
+    path = pathlib.Path(__file__).parents[1] / "studies" / "bench_linsolve.py"
+    spec = importlib.util.spec_from_file_location("bench_linsolve", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(["--batches", "8", "--n", "4", "--repeats", "2"])
+    out = capsys.readouterr().out
+    rows = re.findall(r"^\s+8\s+(\w+)\s+([\d.]+)\s+([\d,]+)\s+([\d.]+)\s+([\d.e+-]+)\s*$",
+                      out, re.M)
+    assert [r[0] for r in rows] == list(LINSOLVES), out
+    for _, _, rate, _, err in rows:
+        assert _num(rate) > 0 and float(err) < 1e-4
