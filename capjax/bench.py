@@ -386,12 +386,11 @@ def _versions():
 
 def run(args) -> None:
     import jax
-    from capjax import parallel
+    from capjax import parallel, results
     devs = jax.devices()[: args.devices] if args.devices else jax.devices()
     n_dev = len(devs)
     d = devs[0]
-    kind = getattr(d, "device_kind", "")
-    print(f"device: {d.platform} {kind} x{n_dev}; host: {os.cpu_count()} CPU cores; "
+    print(f"device: {results._device_string(devs)}; host: {os.cpu_count()} CPU cores; "
           f"{_versions()}; float32", flush=True)
     cache = jax.config.jax_compilation_cache_dir
     print(f"persistent compilation cache: {cache or 'off (set JAX_COMPILATION_CACHE_DIR)'}")

@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from capjax import results
 from capjax.wholebody import ik
 
 
@@ -33,8 +34,7 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=20)
     args = ap.parse_args(argv)
     dtype = jnp.float64 if jax.config.jax_enable_x64 else jnp.float32
-    dev = jax.devices()[0]
-    print(f"device: {dev.platform} {dev.device_kind}; jax {jax.__version__}; "
+    print(f"device: {results._device_string(jax.devices()[:1])}; jax {jax.__version__}; "
           f"{np.dtype(dtype).name}; n = {args.n}")
     print(f"{'batch':>8} {'linsolve':>9} {'compile s':>10} {'solves/s':>14} "
           f"{'x lapack':>9} {'max |dx| vs lapack':>19}")
