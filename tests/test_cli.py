@@ -155,22 +155,26 @@ def test_compile_cache_keeps_executables_between_runs(spec_file, tmp_path):
     assert "(cache" not in run("c", "--compile-cache", "off")
 
 
-def test_compile_cache_that_cannot_be_made_is_an_error(spec_file, tmp_path, capsys):
+@pytest.fixture
+def unmakeable_dir(tmp_path):
+    """A directory path under a plain file: os.makedirs fails on it."""
     blocker = tmp_path / "file"
     blocker.write_text("")
-    assert cli.main(["sweep", str(spec_file), "--compile-cache", str(blocker / "x")]) == 2
+    return str(blocker / "x")
+
+
+def test_compile_cache_that_cannot_be_made_is_an_error(spec_file, unmakeable_dir, capsys):
+    assert cli.main(["sweep", str(spec_file), "--compile-cache", unmakeable_dir]) == 2
     err = capsys.readouterr().err
     assert "--compile-cache" in err and "writable directory or 'off'" in err
 
 
 @pytest.mark.parametrize("var", ["CAPJAX_COMPILE_CACHE", "JAX_COMPILATION_CACHE_DIR"])
-def test_compile_cache_error_names_the_variable_it_came_from(var, tmp_path, monkeypatch):
+def test_compile_cache_error_names_the_variable_it_came_from(var, unmakeable_dir, monkeypatch):
     from capjax import parallel
     from capjax.errors import ConfigError
-    blocker = tmp_path / "file"
-    blocker.write_text("")
     monkeypatch.delenv("CAPJAX_COMPILE_CACHE", raising=False)
-    monkeypatch.setenv(var, str(blocker / "x"))
+    monkeypatch.setenv(var, unmakeable_dir)
     with pytest.raises(ConfigError, match=f"^{var} ") as e:
         parallel.use_compile_cache(None)
     assert "writable directory or 'off'" in str(e.value)
