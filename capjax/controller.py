@@ -40,7 +40,9 @@ class Command:
     t_land, t_lift: step-local s. time_shift: s, modified minus nominal lift-off.
     in_ds: bool. margin: m, capturability margin (MARGIN_UNSET when not evaluated).
     armed, detected: bool (detection armed / a fall detected on this tick).
-    am_saturated: bool.
+    am_saturated: bool. dcmp_request: (2,) m, the CMP offset asked for balance (Eq. 33,
+    held through double support) before the posture limiter; zero when none is asked (the
+    limiter's return to the reference posture is in ``dcmp`` only).
     """
 
     zmp: jax.Array
@@ -58,6 +60,7 @@ class Command:
     armed: jax.Array
     detected: jax.Array
     am_saturated: jax.Array
+    dcmp_request: jax.Array
 
 
 def _on(flag):
@@ -89,13 +92,13 @@ def controller_step(params, gait, state, obs, dt):
     nominal_s = nominal - x_sup
     can_modify = (~in_ds) & (state.t_land - t > params.t_mgn) & (~fall_mode)
 
-    # Timing first (Eq. 26-29), at the temporary landing of Eq. 25 with the nominal time.
+    # Timing first (Eq. 26-29), at the temporary landing of Eq. 25 with the nominal time,
+    # checked again at an extended time (see stepping.decide_landing_time). Recomputed
+    # from the nominal time every tick, so the decision is a function of the state alone.
     t_nom = state.t_lift_nominal
     t_ds = gait.t_ds
-    xf_temp = stepping.modify_landing_position(cp_s, nominal_s, t_nom - t, t_ds, w, zlo, zhi)
-    req = stepping.landing_time_request(cp_s, xf_temp, t, w, zlo, zhi, rlo, rhi, t_ds)
-    td_mod = stepping.modify_landing_time(req, t_nom, t, params.t_min, params.t_mgn,
-                                          params.t_max, t_ds)
+    td_mod = stepping.decide_landing_time(cp_s, nominal_s, t_nom, t, t_ds, w, zlo, zhi, rlo,
+                                          rhi, params.t_min, params.t_mgn, params.t_max)
     td = jnp.where(_on(st.step_timing), td_mod, t_nom)
     # Then position (Eq. 25) with the modified time, projected into Fig. 4's region.
     xf_des = stepping.modify_landing_position(cp_s, nominal_s, td - t, t_ds, w, zlo, zhi)
@@ -113,6 +116,9 @@ def controller_step(params, gait, state, obs, dt):
     am_on = _on(st.angular_momentum) & (~fall_mode)
     dcmp_cmd = jnp.where(am_on, jnp.where(in_ds, state.dcmp_hold, dcmp_ss), 0.0)
     dcmp, am_sat = momentum.limit_cmp_offset(dcmp_cmd, obs.theta, obs.theta_dot, params, dt)
+    # With the strategy off (or in fall mode) no torque is asked for at all: a measured
+    # posture (full body) would otherwise be "returned" by the limiter's return law.
+    dcmp = jnp.where(am_on, dcmp, 0.0)
 
     # Foot-guided ZMP (Eq. 17; Eq. 7 when double support is empty), then projection.
     z_raw = footguided.zmp_double_support(cp, t, t_land, t_lift, x_sup, target, target, w)
@@ -131,18 +137,23 @@ def controller_step(params, gait, state, obs, dt):
     evaluated = (~in_ds) & (~fall_mode)
     margin = jnp.where(evaluated, jnp.min(m_axes), MARGIN_UNSET)
     # Armed once the angular momentum cannot help any more (Sec. III-E): its posture limit
-    # binds, or even its largest possible effect cannot make up the margin.
+    # binds, or even its largest possible effect cannot make up the margin (a departure,
+    # see capjax.falling). ``am_sat`` is all that is read of the posture, which may be the
+    # LIPM's model or the full body's measured root tilt and rate.
     capacity = momentum.cp_shift_capacity(remaining, w, params)
     hopeless = jnp.any(m_axes + capacity < 0.0)
     armed = jnp.where(_on(st.angular_momentum), jnp.any(am_sat) | hopeless, True)
-    detected = evaluated & armed & (margin < 0.0) & _on(st.fall_detection)
+    # Detected once the armed margin has stayed negative for detect_time (paused in DS).
+    persistent, t_negative = falling.persistent_detection(
+        state.t_negative, armed & (margin < 0.0), evaluated, params.detect_time, dt)
+    detected = persistent & _on(st.fall_detection)
     new_fall_mode = fall_mode | (detected & _on(st.fall_mode))
 
     new_state = gait_lib.advance(state, gait, dt, target, t_land, t_lift, dcmp_cmd, in_ds,
-                                 new_fall_mode)
+                                 new_fall_mode, t_negative)
     cmd = Command(
         zmp=zmp, zmp_raw=z_raw, dcmp=dcmp, cmp=zmp + dcmp, cp=cp, target=target,
         nominal=nominal, t_land=t_land, t_lift=t_lift, time_shift=t_lift - t_nom,
         in_ds=in_ds, margin=margin, armed=armed, detected=detected,
-        am_saturated=jnp.any(am_sat))
+        am_saturated=jnp.any(am_sat), dcmp_request=dcmp_cmd)
     return new_state, cmd

@@ -5,6 +5,25 @@ favourable edge of the support sole (Eq. 23) and compares it, relative to the la
 foot, with the bounds inside which repeated fastest steps (``T^min``) at the stride limits
 bring it back. The signed distance to those bounds is the *capturability margin* (m):
 positive means capturable, and it is continuous in the state and the parameters.
+
+Departures from the paper's detector (its rule: the posture close to ``theta_lim`` arms
+it, then Eq. 37/39 decide):
+
+- Arming (in :func:`capjax.controller.controller_step`): besides the posture limit
+  (``fall_arm_ratio`` of ``theta_lim``, or the limiter braking), the detector is also armed
+  when even the largest capture-point shift the angular momentum could still make before
+  lift-off (:func:`capjax.momentum.cp_shift_capacity`, the whole posture range used
+  bang-bang from rest, whatever the current posture) cannot make up a negative margin on
+  some axis. The bound is generous (over a horizon to lift-off, longer than the margin's
+  to touchdown), so this seldom arms while the strategy could still help, and it detects
+  falls that the posture would reveal only later. Without the angular-momentum
+  strategy the detector is always armed. The posture may be a model (the LIPM plant) or the
+  measured root tilt and rate (full body): only the limiter's saturation flag is read.
+- Persistence (:func:`persistent_detection`): a fall is detected once the armed margin has
+  stayed negative for ``ControllerParams.detect_time``, not on a single tick; double
+  support (margin not evaluated) pauses the timer.
+- The margins are per axis and checked at the support sole's most favourable edge, with
+  the double-support time of the gait included in the bounds (:func:`capture_bounds`).
 """
 
 from __future__ import annotations
@@ -92,3 +111,22 @@ def capturability_margin(cp, x_land, to_touchdown, to_liftoff, support_side, ome
     xi_hi = lipm.propagate_cp(cp, zhi, r_hi, omega_) - x_land
     xi_lo = lipm.propagate_cp(cp, zlo, r_lo, omega_) - x_land
     return jnp.minimum(bound_hi - xi_hi, xi_lo - bound_lo)
+
+
+def persistent_detection(t_negative, violated, evaluated, detect_time, dt):
+    """Detection with persistence: ``(detected, t_negative')``.
+
+    t_negative: s for which the armed margin has been negative so far (whole ticks).
+    violated: this tick's margin is armed and negative. evaluated: the margin was
+    evaluated this tick (single support, not in fall mode).
+    An evaluated tick adds ``dt`` while violated and resets the timer otherwise; a tick
+    that is not evaluated (double support) leaves it as it is: it carries no evidence
+    either way, and a reset there would, for a fall that shows at the end of a single
+    support, postpone the detection by the whole double support plus ``detect_time``. A
+    fall is detected on a violated tick once the timer, this tick included, reaches
+    ``detect_time`` to within half a tick (immune to the rounding of the sum); with
+    ``detect_time = 0`` that is every violated tick, the single-tick rule.
+    """
+    timer = jnp.where(evaluated, jnp.where(violated, t_negative + dt, 0.0), t_negative)
+    detected = evaluated & violated & (timer >= detect_time - 0.5 * dt)
+    return detected, timer

@@ -24,14 +24,17 @@ QUEUE_LEN = 2
 class GaitState:
     """Controller-side state of the walking pattern.
 
-    support: int32, 0 left / 1 right stance foot. t: step-local time (s).
+    support: int32, 0 left / 1 right stance foot. t: step-local time (s; a step's clock
+    starts within half a tick of 0, see :func:`advance`).
     t_land, t_lift: touchdown T_s and lift-off T_d of this step (step-local s), possibly
     modified. t_lift_nominal: unmodified lift-off (s). landed: bool, in double support.
     feet: (2, 2) world xy of the left and right ankles (m). queue: (QUEUE_LEN, 2) planned
     landings (world m), ``queue[0]`` is this step's. target: (2,) current (modified)
     landing (world m). dcmp_hold: (2,) CMP offset of the last single-support tick (m),
     held through double support (Sec. III-D.1). fall_mode: bool, walking stopped.
-    steps: int32, lift-offs so far.
+    steps: int32, lift-offs so far. t_negative: s for which the armed capturability
+    margin has stayed negative (the falling detector's persistence timer, see
+    :func:`capjax.falling.persistent_detection`).
     """
 
     support: jax.Array
@@ -46,6 +49,7 @@ class GaitState:
     dcmp_hold: jax.Array
     fall_mode: jax.Array
     steps: jax.Array
+    t_negative: jax.Array
 
 
 def stride_offset(new_side, gait):
@@ -69,22 +73,33 @@ def initial_state(gait, standing_time, dtype=jnp.float32):
         support=jnp.asarray(LEFT, jnp.int32), t=zero, t_land=zero, t_lift=st,
         t_lift_nominal=st, landed=jnp.asarray(True), feet=feet, queue=queue,
         target=first, dcmp_hold=jnp.zeros(2, dtype), fall_mode=jnp.asarray(False),
-        steps=jnp.asarray(0, jnp.int32))
+        steps=jnp.asarray(0, jnp.int32), t_negative=zero)
 
 
-def advance(state, gait, dt, target, t_land, t_lift, dcmp, in_ds, fall_mode):
+def advance(state, gait, dt, target, t_land, t_lift, dcmp, in_ds, fall_mode, t_negative=None):
     """Advance the clock by ``dt``: touchdown, then lift-off and the queue shift.
 
-    In fall mode the gait is frozen (no touchdown, no lift-off).
+    Touchdown (lift-off) happens at the end of the tick that ends nearest ``t_land``
+    (``t_lift``), so a tick starts at least ``dt / 2`` before the lift-off that was due
+    when it began (a modification may still move it closer, down to ``t + T^mgn + T_ds``;
+    Eq. 7/17 clamp what is left at ``MIN_REMAINING``). The new step's clock starts at
+    ``t1 - t_lift``, in ``[-dt/2, dt/2)``, so that the gait keeps its phase when ``T_d`` is
+    not a multiple of ``dt``. In fall mode the gait is frozen (no touchdown, no lift-off).
+    ``t_negative``: the detector's new persistence timer (s; kept as it is when None).
     """
     sup = state.support
     swing = 1 - sup
     t1 = state.t + dt
     walking = ~fall_mode
-    land_now = (~state.landed) & (t1 >= t_land) & walking
+    # An event is due at the end of this tick if it falls within half a tick of it: the
+    # tick that ends nearest the event time. Comparing ``t1 >= T`` instead would let the
+    # rounding of the accumulated clock (t1 = T - 1e-7) push the swap one tick late, and
+    # that tick would run Eq. 7/17 with ~0 s to T_d (the ZMP thrown to the sole edge).
+    half = 0.5 * dt
+    land_now = (~state.landed) & (t1 >= t_land - half) & walking
     feet = state.feet.at[swing].set(jnp.where(land_now, target, state.feet[swing]))
     landed = state.landed | land_now
-    lift_now = landed & (t1 >= t_lift) & walking
+    lift_now = landed & (t1 >= t_lift - half) & walking
     # Shift the plan by where the foot really landed, then append one more planned step.
     delta = feet[swing] - state.queue[0]
     shifted = state.queue[1:] + delta
@@ -106,4 +121,5 @@ def advance(state, gait, dt, target, t_land, t_lift, dcmp, in_ds, fall_mode):
         dcmp_hold=jnp.where(in_ds, state.dcmp_hold, dcmp),
         fall_mode=fall_mode,
         steps=state.steps + lift_now.astype(jnp.int32),
+        t_negative=state.t_negative if t_negative is None else t_negative,
     )

@@ -133,6 +133,9 @@ class ControllerParams:
     (pitch) resp. y (roll) spins up. cmp_limit: largest CMP offset abs(tau) / (M g) (m).
     am_return: natural frequency (rad/s) of the return to the reference posture.
     fall_arm_ratio: detection is armed once abs(theta) reaches this fraction of theta_lim.
+    detect_time: a fall is detected once the armed capturability margin has stayed negative
+    this long (s; whole control ticks, to the nearest tick); 0 detects on the first such
+    tick. Filters single-tick dips (transitions, a noisy measured posture).
     """
 
     mass: float = 67.0
@@ -147,6 +150,7 @@ class ControllerParams:
     cmp_limit: float = 0.05
     am_return: float = 3.0
     fall_arm_ratio: float = 0.9
+    detect_time: float = 0.03
     strategies: Strategies = dataclasses.field(default_factory=Strategies)
 
     def validate(self, gait: "GaitParams | None" = None) -> "ControllerParams":
@@ -166,6 +170,8 @@ class ControllerParams:
         _check("ControllerParams", "am_return", self.am_return, 0.0, None, lo_open=True)
         _check("ControllerParams", "fall_arm_ratio", self.fall_arm_ratio, 0.0, 1.0,
                lo_open=True)
+        _check("ControllerParams", "detect_time", self.detect_time, 0.0, None,
+               hint=" (s the armed margin must stay negative before a fall is detected)")
         self.strategies.validate()
         if gait is not None:
             gait.validate()

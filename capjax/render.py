@@ -90,7 +90,12 @@ def caption(traj: dict, i: int) -> str:
     else:
         phase = ("left" if int(traj["support"][i]) == 0 else "right") + " support"
     det = " | FALL DETECTED" if bool(traj["detected"][:i + 1].any()) else ""
-    return f"t = {t:5.2f} s | {phase} | {' + '.join(strategies_in_use(traj, i))}{det}"
+    am = ""
+    if "ang_mom" in traj:  # full body: measured centroidal AM and torque beside the command
+        L, tm, tc = traj["ang_mom"][i], traj["tau_meas_f"][i], traj["tau_cmd_f"][i]
+        am = (f"\nL = ({L[0]:+5.1f}, {L[1]:+5.1f}) N m s | torque x/y: measured "
+              f"({tm[0]:+5.0f}, {tm[1]:+5.0f}) commanded ({tc[0]:+5.0f}, {tc[1]:+5.0f}) N m")
+    return f"t = {t:5.2f} s | {phase} | {' + '.join(strategies_in_use(traj, i))}{det}{am}"
 
 
 # ---- drawing ------------------------------------------------------------------------------

@@ -94,6 +94,36 @@ def modify_landing_time(requests, t_nominal, t, t_min, t_mgn, t_max, t_ds):
     return jnp.clip(td, lo, hi)
 
 
+def decide_landing_time(cp, x_f, t_desired, t, t_ds, omega_, zlo, zhi, rlo, rhi, t_min, t_mgn,
+                        t_max):
+    """Sec. III-C: the modified lift-off time ``T_d`` (step-local s) for the planned landing ``x_f``.
+
+    The temporary landing (Eq. 25) at the desired time ``t_desired`` gives each axis'
+    request (Eq. 26-29); the lower one is used, within the limits of
+    :func:`modify_landing_time`. An extension (Eq. 28-29, lateral) moves the landing time
+    later, where the *other* axis' temporary landing can leave the reachable region although
+    it was inside at the desired time ("landing time modification influences the state in
+    the other axis"). So after an extension the temporary landing is evaluated again at the
+    extended time, and an axis that is outside there contributes its Eq. 27 time (the latest
+    time at which it still reaches the region's edge) to the same "lower value": the
+    extension stops where the other axis can still be reached, and never goes below the
+    desired time. Without this, an extension decided from the desired time alone could
+    carry the capture point beyond ``s_x^max`` (a fall), while a slightly larger push, whose
+    forward landing already left the region at the desired time, was shortened and
+    recovered: the outcome was not monotone in the push.
+    """
+    remaining = t_desired - t
+    xf_temp = modify_landing_position(cp, x_f, remaining, t_ds, omega_, zlo, zhi)
+    req = landing_time_request(cp, xf_temp, t, omega_, zlo, zhi, rlo, rhi, t_ds)
+    td = modify_landing_time(req, t_desired, t, t_min, t_mgn, t_max, t_ds)
+    # Second look at the extended time (a no-op unless td > t_desired).
+    xf_ext = modify_landing_position(cp, x_f, td - t, t_ds, omega_, zlo, zhi)
+    req_ext = landing_time_request(cp, xf_ext, t, omega_, zlo, zhi, rlo, rhi, t_ds)
+    lo = jnp.maximum(t_min, t + jnp.maximum(t_mgn, 0.0) + t_ds)
+    reduced = jnp.maximum(jnp.minimum(td, jnp.min(req_ext)), jnp.maximum(t_desired, lo))
+    return jnp.where(td > t_desired, reduced, td)
+
+
 def project_landing(x_f, rlo, rhi):
     """Projection into the reachable region (Fig. 4) and its shortage ``dx_f = proj - x_f``."""
     p = jnp.clip(x_f, rlo, rhi)

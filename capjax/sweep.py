@@ -175,6 +175,14 @@ MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
     "slip": ("m", "largest horizontal drift of a support sole while it supports"),
     "forward_distance": ("m", "final COG x"),
     "fall_posture_error": ("rad", "largest |joint - fall posture| at the end"),
+    "ang_mom_max": ("N m s", "largest horizontal measured centroidal angular momentum"),
+    "am_gain": ("", "least-squares gain of measured dL/dt on the commanded torque M g dcmp "
+                    "(ticks of AM use; NaN: too few)"),
+    "am_corr": ("", "correlation of measured dL/dt with the commanded torque (ticks of AM use)"),
+    "touchdown_error": ("s", "largest-magnitude error of a measured touchdown against the "
+                             "planned one (> 0: late)"),
+    "liftoff_delay": ("s", "largest delay from the planned lift-off to the unloading of the "
+                           "old support sole"),
 }
 _MJX_DOCS = {
     "fell": "fall (a non-foot geom touched the floor, or the COG sank below fall_com_ratio "
@@ -196,7 +204,8 @@ def record_fields(plant: str = "lipm") -> dict[str, tuple[str, str]]:
 _PARAM_UNITS = {
     "mass": "kg", "com_height": "m", "t_min": "s", "t_mgn": "s", "t_max": "s",
     "theta_lim": "rad", "am_inertia": "kg m^2", "cmp_limit": "m", "am_return": "rad/s",
-    "fall_arm_ratio": "1", "sole": "m", "stride_limits": "m", "strategies": "1",
+    "fall_arm_ratio": "1",
+    "detect_time": "s", "sole": "m", "stride_limits": "m", "strategies": "1",
 }
 
 _TOP_KEYS = ("name", "description", "robot", "plant", "seed", "simulation", "gait",
@@ -734,7 +743,7 @@ def _mjx_setup(robot: str, table):
     """MjxSweepConfig, base ControllerParams and GaitParams of a full-body spec."""
     from capjax.plants.mjx import MjxConfig, controller_params_for, gait_params_for
     cfg_fields = {f.name: f for f in dataclasses.fields(MjxConfig)
-                  if f.name != "record_trajectory"}
+                  if f.name not in ("record_trajectory", "am_probe")}
     allowed = ("dt", "dtype", "fall_distance") + tuple(cfg_fields)
     sim = dict(_check_keys("simulation", table, allowed))
     r = _robot_model(robot)

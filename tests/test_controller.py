@@ -51,7 +51,7 @@ def nominal_traj(step_length=0.0, step_time=1.2, ds_ratio=0.2):
 # ---- Fig. 2 ------------------------------------------------------------------------------
 def test_fig2_capture_point_reaches_support_foot_at_end_of_double_support():
     """Step 0.2 m, cycle 1.5 s, 20 % double support: at every lift-off the CP is on the
-    new support foot within 1 mm (the lift-off happens on the first 5 ms tick after T_d);
+    new support foot within 1 mm (the lift-off happens on the 5 ms tick ending nearest T_d);
     the ZMP never needs the polygon projection and stays in the support polygon."""
     rec, tr = nominal_traj(0.2, 1.5, 0.2)
     sup = tr["support"]
@@ -173,3 +173,31 @@ def test_extension_respects_t_max_and_shortening_respects_t_min():
     rec = np_tree(run_batch(p, g, batch, config=SUMMARY)[0])
     assert rec["time_extended"][0] <= 1.4 - g.step_time + 1e-9
     assert rec["time_shortened"][1] <= g.step_time - 0.7 + 1e-9
+
+
+# ---- Monotone outcome (Sec. III-C: an extension must not lose the other axis) ------------
+@pytest.mark.parametrize("cases", [
+    [(330.0, "right", 38.0), (30.0, "left", 38.0)],    # forward, towards the stance side
+    [(220.0, "right", 28.0), (140.0, "left", 28.0)],   # backward, towards the stance side
+])
+def test_outcome_is_monotone_in_the_impulse(cases):
+    """0.1 s pushes at mid single support, impulses over 14 N s in 0.5 N s steps around each
+    direction's boundary: once a push falls, every larger one falls too (one boundary, so
+    that run_boundary's bisection is valid). With a lateral extension decided from the
+    nominal time alone, 41.5-43.5 N s at 330 deg fell while 44-50.5 N s recovered (and
+    32-33 N s fell at 220 deg while 34-39.5 N s recovered; the mirrors in left support)."""
+    g = cj.GaitParams(ds_ratio=0.2)
+    imp = np.arange(29) * 0.5
+    mags, dirs, onsets = [], [], []
+    for deg, side, lo in cases:
+        k = 0 if side == "right" else 1  # walking starts with right support at 0.6 s
+        mags.append((lo + imp) / 0.1)
+        dirs.append(np.full(29, np.deg2rad(deg)))
+        onsets.append(np.full(29, 0.6 + k * g.step_time + 0.5 * g.t_ss))
+    batch, n = pushes(np.concatenate(mags), np.concatenate(dirs), np.concatenate(onsets))
+    rec = np_tree(run_batch(cj.ControllerParams(strategies=MOMENTUM), g, batch, config=SUMMARY)[0])
+    fell = rec["fell"][:n].reshape(len(cases), 29)
+    for (deg, side, lo), f in zip(cases, fell):
+        row = "".join("F" if x else "." for x in f)
+        assert f[-1] and not f[0], f"{deg} deg {side}: the range misses the boundary: {row}"
+        assert np.all(np.diff(f.astype(int)) >= 0), f"{deg} deg {side}, from {lo} N s: {row}"

@@ -164,6 +164,24 @@ def test_kinematics_match_c_mujoco(rig):
         np.testing.assert_allclose(k["A"], k["A_fwd"], atol=1e-9)
 
 
+def test_measured_momentum_matrix_matches_c_mujoco(rig):
+    """The plant's measured centroidal angular momentum (``ik.momentum_matrix`` with the
+    IK's masks, times qvel) is C MuJoCo's subtree_angmom of the root."""
+    robot, mx, c = rig
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    root = robot.body_id[robot.root_body]
+    f = jax.jit(lambda q, v: ik_mod.momentum_matrix(mx, forward_kinematics(mx, q), c) @ v)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q, v = _random_state(robot, rng)
+        d.qpos[:], d.qvel[:] = q, v
+        mujoco.mj_forward(m, d)
+        mujoco.mj_subtreeVel(m, d)
+        np.testing.assert_allclose(f(*_commit((jnp.asarray(q), jnp.asarray(v)))),
+                                   d.subtree_angmom[root], atol=1e-4)
+
+
 def test_integrate_matches_mujoco(rig):
     robot, _, _ = rig
     m = robot.mj_model

@@ -34,6 +34,9 @@ def test_walks_without_falling(records, i):
     assert r["n_steps"] >= 10
     assert r["slip"] < 0.01 and r["zmp_error"] < 0.06
     assert r["step_shift"] < 1e-3 and r["time_shortened"] < 1e-3
+    # touchdown on time: every measured touchdown within 10 ms of the planned one
+    assert abs(r["touchdown_error"]) <= 0.0105
+    assert r["liftoff_delay"] < 0.1
 
 
 def test_walks_forward_two_metres(records):

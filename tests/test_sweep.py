@@ -212,8 +212,11 @@ def test_max_chunks_and_spec_mismatch_on_resume(tmp_path):
 
 
 def test_bisection_boundary_agrees_with_grid():
-    dirs = [0.0, 90.0, 180.0, -90.0]  # monotone in the impulse (e.g. 60 deg is not: a
-    # window at 61-61.5 N s recovers above a fall at 60.5 N s)
+    dirs = [0.0, 135.0, 180.0, -90.0]  # monotone in the impulse (e.g. 60 deg is not: a
+    # window at 61-61.5 N s recovers above a fall at 60.5 N s; at 90 deg the limiter's
+    # braking parks the capture point within ~1 mm of the outer sole edge after the
+    # largest outward step, and Eq. 28-29 flip between extending the step and stepping at
+    # once in sub-N s windows near 56 N s)
     tol, step = 0.5, 0.5
     bd = sweep.find_boundary(dirs, phases=(0.5,), tol=tol, low=0.0, high=100.0,
                              simulation=SIM, chunk=CHUNK, exact_chunk=True)

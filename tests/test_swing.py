@@ -53,3 +53,41 @@ def test_correction_is_rate_and_magnitude_limited():
 def test_minjerk_blend_endpoints():
     np.testing.assert_allclose(swing.minjerk_blend(jnp.array([-1.0, 0.0, 0.5, 1.0, 2.0])),
                                [0.0, 0.0, 0.5, 1.0, 1.0])
+
+
+@pytest.mark.parametrize("vf", [0.0, -0.15, 0.4])
+def test_quintic_meets_end_velocity(vf):
+    """minjerk_coeffs reaches (xf, vf, 0) at T from an arbitrary start (closed form check)."""
+    x0, v0, a0, xf, T = 0.05, 0.3, -2.0, -0.01, 0.37
+    c = swing.minjerk_coeffs(x0, v0, a0, xf, T, vf)
+    p = np.polynomial.Polynomial(np.asarray(c, float))
+    np.testing.assert_allclose([p(0), p.deriv()(0), p.deriv(2)(0)], [x0, v0, a0], atol=1e-12)
+    np.testing.assert_allclose([p(T), p.deriv()(T), p.deriv(2)(T)], [xf, vf, 0.0], atol=1e-9)
+
+
+def _run_landing(land_speed, xy_lead, t_land=0.96, dt=0.002):
+    st = swing.SwingState(pos=jnp.zeros(3), vel=jnp.zeros(3), acc=jnp.zeros(3), correction=jnp.zeros(3))
+    step = jax.jit(swing.swing_step)
+    out = []
+    for k in range(int(round(t_land / dt))):
+        st = step(st, jnp.asarray([0.3, 0.2]), k * dt, t_land, 0.05, dt, land_speed, xy_lead, 1.0)
+        out.append(np.concatenate([np.asarray(st.pos), np.asarray(st.vel)]))
+    return np.array(out)
+
+
+def test_landing_reaches_floor_on_time_with_landing_speed_and_xy_done_first():
+    """The descent meets the floor at t_land at the landing speed, not hovering above it
+    (the plain minimum-jerk is within 2 mm of the floor for its last ~85 ms); the
+    horizontal motion is over xy_lead before touchdown."""
+    dt, t_land = 0.002, 0.96
+    plain = _run_landing(0.0, 0.0)
+    fast = _run_landing(0.15, 0.08)
+    half = int(round(0.5 * t_land / dt))
+    hover = lambda tr: dt * np.sum(tr[half:, 2] < 0.002)  # noqa: E731
+    assert hover(plain) > 0.07
+    assert hover(fast) < 0.02
+    np.testing.assert_allclose(fast[-1, 2], 0.0, atol=1e-9)
+    np.testing.assert_allclose(fast[-1, 5], -0.15, atol=1e-9)
+    k_lead = int(round((t_land - 0.08) / dt))
+    np.testing.assert_allclose(fast[k_lead:, :2], [[0.3, 0.2]] * (len(fast) - k_lead), atol=1e-9)
+    assert np.abs(fast[:, 3:5]).max() < 1.0  # horizontal speed bound

@@ -20,6 +20,23 @@ Per control tick (``MjxConfig.decimation`` physics steps of the robot's timestep
    minimum-jerk interpolation over ``fall_motion_time`` (1 s, Sec. IV-A);
 6. the push, as an external force on the torso at ``Push.height``.
 
+Angular momentum, as the robot realises it (Sec. III-D.2). The momentum task's reference
+integrates the commanded torque (Eq. 35) and is pulled to the *measured* centroidal
+momentum (``A_G(q) qvel`` of the MJX state; ``am_follow``); the IK target leads it by the
+servos' delay (``am_lead``). While balancing torque is requested the task's weight is high
+and the root-orientation task yields to it (``am_weight_on``, ``am_root_weight``, blended
+in over ``am_blend_in``); the root tilt stays within ``theta_lim`` through the IK's limit.
+The limiter that turns requests into feasible torque (braking, return to the reference
+posture) reads the measured torso tilt and rate, and the COG reference is driven by the
+CMP that was realised (the measured torque while the task is engaged), not the commanded
+one. ``am_probe`` commands torque pulses directly, to measure the realisation: CHIDORI's
+measured dL/dt follows them with gain 0.95 and correlation 0.95, JAXON's 0.92 / 0.93.
+
+Contacts. The swing foot reaches the floor at the planned touchdown at ``land_speed``
+(its horizontal motion over ``swing_xy_lead`` before), and a foot that has not touched by
+then keeps descending in double support until it does. Touchdown is measured per step
+(first contact of the swing sole after it rose 5 mm) against the plan (``touchdown_error``).
+
 A fall (``Record.fell``) is a non-foot geom touching the floor, or the COG below
 ``fall_com_ratio`` of its nominal height.
 """
@@ -44,6 +61,10 @@ from capjax.wholebody.ik import LINSOLVES
 
 #: MjxConfig fields that a robot's spec may set (its ``[loop]`` table, robots.LOOP_KEYS):
 #: the value used where neither the config nor the spec gives one.
+#: s after a sole's contact state changes in which the measured torque about the COG is
+#: dominated by the impact (not scored for AM tracking, not used as the realised CMP).
+IMPACT_WINDOW = 0.04
+
 ROBOT_LOOP_DEFAULTS = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
                            ankle_damping_gain=0.0)
 
@@ -54,9 +75,30 @@ class MjxConfig:
 
     decimation: physics steps per control tick (control period = decimation x timestep).
     ik_iterations: LM iterations per control tick. swing_height: m. swing_gain: k of
-    Eq. 42-43 (1/s). am_weight_on / am_weight_off: IK weight of the angular-momentum task
-    when balancing torque is asked for / not; blended in over ``am_blend_in`` s and out
-    over ``am_blend_out`` s with a minimum-jerk profile. fall_motion_time: s.
+    Eq. 42-43 (1/s). land_speed: the swing foot's downward speed at the planned touchdown
+    (m/s; a late contact keeps descending at it). swing_xy_lead: s before touchdown at
+    which the swing foot's horizontal motion ends. swing_max_speed: bound on its
+    horizontal speed (m/s). am_weight_on / am_weight_off: IK weight of the
+    angular-momentum task when balancing torque is asked for / not; blended in over
+    ``am_blend_in`` s and out over ``am_blend_out`` s with a minimum-jerk profile, while
+    the root-orientation weight goes from its default (1e-2) to ``am_root_weight``, so
+    the posture task yields to the momentum task (the root tilt stays within
+    ``theta_lim`` by the IK's limit). am_filter: time constant (s) of the low-pass on the
+    momentum rates (the IK's generated torque that drives the COG reference, and the
+    measured/commanded torques of the tracking records). am_follow: time constant (s)
+    with which the momentum reference ``L_ref`` (Eq. 35: integrated from the commanded
+    torque) is pulled to the measured momentum, as the COG reference is (``com_follow``).
+    am_request_min: the CMP offset request (m) above which the momentum task is blended in
+    (smaller shortages are left to the ZMP and stepping: on the full body the measured
+    capture point strays by millimetres from the LIPM plan every step, and each such
+    request would otherwise free the upper body). am_probe: a calibration input: tuples
+    ``(t_start, t_end, tau_x, tau_y)`` (s, N m) of torque about the COG commanded to the
+    momentum task in addition to the controller's (the task is on while one is active);
+    empty (default) in every study. am_lead: s by which the IK's momentum target leads
+    the reference (``L_ref + am_lead tau``, the filtered command): the position servos
+    realise the IK's posture about that much later, so without it the measured torque
+    lags the command by that delay. It measures how well a robot realises commanded
+    angular momentum, independently of the controller. fall_motion_time: s.
     fall_com_ratio: COG height fraction of nominal below which the robot has fallen.
     com_follow: time constant (s) with which the COG reference is pulled to the measured.
     zmp_feedback, zmp_filter: the stabiliser below the pattern generator: the COG
@@ -93,10 +135,19 @@ class MjxConfig:
     ik_iterations: int = 2
     swing_height: float = 0.05
     swing_gain: float = 10.0
-    am_weight_on: float = 1e-3
+    land_speed: float = 0.15
+    swing_xy_lead: float = 0.08
+    swing_max_speed: float = 1.0
+    am_weight_on: float = 1e-1
     am_weight_off: float = 1e-7
-    am_blend_in: float = 1.0
-    am_blend_out: float = 1.5
+    am_root_weight: float = 1e-5
+    am_blend_in: float = 0.1
+    am_blend_out: float = 1.0
+    am_filter: float = 0.02
+    am_follow: float = 0.1
+    am_request_min: float = 0.005
+    am_lead: float = 0.025
+    am_probe: tuple = ()
     fall_motion_time: float = 1.0
     fall_com_ratio: float = 0.3
     com_follow: float = 0.08
@@ -120,15 +171,25 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
         if self.scan_unroll < 1:
             raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
+        for p_ in self.am_probe:
+            if len(p_) != 4 or not p_[1] > p_[0]:
+                raise ConfigError(f"MjxConfig.am_probe entry {p_!r} must be (t_start, t_end, "
+                                  "tau_x, tau_y) with t_end > t_start")
         if self.ik_linsolve not in LINSOLVES:
             raise ConfigError(f"MjxConfig.ik_linsolve = {self.ik_linsolve!r} must be one of "
                               f"{list(LINSOLVES)}")
-        for k in ("force_diff_time", "ankle_damping_time"):
-            if not getattr(self, k) > 0.0:
-                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be > 0")
-        for k in ("force_diff_limit", "ankle_damping_limit"):
-            if not getattr(self, k) >= 0.0:
-                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be >= 0")
+        for k in ("force_diff_time", "ankle_damping_time", "am_filter", "swing_max_speed",
+                  "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time", "com_follow",
+                  "zmp_filter"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v > 0.0):
+                raise ConfigError(f"MjxConfig.{k} = {v} must be finite and > 0")
+        for k in ("force_diff_limit", "ankle_damping_limit", "am_lead", "land_speed",
+                  "swing_xy_lead", "am_request_min", "am_weight_on", "am_weight_off",
+                  "am_root_weight"):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"MjxConfig.{k} = {v} must be finite and >= 0")
         for k in ROBOT_LOOP_DEFAULTS:
             v = getattr(self, k)
             if v is not None and not v >= 0.0:
@@ -172,7 +233,19 @@ class MjxRecord(Record):
     zmp_error: RMS distance between measured and generated ZMP over single support (m),
     slip: max horizontal drift of a support sole while it supports (m),
     forward_distance: final COG x (m), fall_posture_error: max abs(joint - fall posture) at
-    the end (rad)."""
+    the end (rad).
+    Angular momentum, measured (``A_G(q) qvel`` of the MJX state, about the COM): ang_mom_max,
+    the largest horizontal abs(L) (N m s); am_gain and am_corr, the least-squares gain and the
+    correlation of the measured torque dL/dt against the commanded one (Eq. 34, M g dcmp),
+    both low-passed alike (``am_filter``), pooled over the x and y axes and over the ticks
+    where the momentum task is engaged (its blend above one half), the command is above
+    M g x 1 cm and no sole's contact changed in the last
+    ``IMPACT_WINDOW`` s (NaN if there are fewer than 25 such ticks).
+    Contact timing: touchdown_error, the signed largest (by magnitude) difference between
+    the swing sole's first measured contact (normal force above 5 % of the weight, after
+    it had risen 5 mm off the floor) and the planned touchdown T_s of its step (s; > 0 late);
+    liftoff_delay, the largest time from the planned lift-off T_d until the old support
+    sole carried no load (s)."""
 
     t_touch: jax.Array
     detect_to_touch: jax.Array
@@ -180,6 +253,11 @@ class MjxRecord(Record):
     slip: jax.Array
     forward_distance: jax.Array
     fall_posture_error: jax.Array
+    ang_mom_max: jax.Array
+    am_gain: jax.Array
+    am_corr: jax.Array
+    touchdown_error: jax.Array
+    liftoff_delay: jax.Array
 
 
 @pytree_dataclass
@@ -189,10 +267,9 @@ class LoopState:
     d: object
     q_ik: jax.Array
     swing: swing_lib.SwingState
-    theta: jax.Array
-    theta_dot: jax.Array
+    torso_rate_f: jax.Array
     am_level: jax.Array
-    l_gen: jax.Array
+    l_ref: jax.Array
     t_fall_mode: jax.Array
     ctrl_at_fall: jax.Array
     support_anchor: jax.Array
@@ -206,6 +283,15 @@ class LoopState:
     force_dz: jax.Array
     ankle_phi: jax.Array
     ankle_side: jax.Array
+    l_meas: jax.Array
+    tau_meas_f: jax.Array
+    tau_cmd_f: jax.Array
+    am_sums: jax.Array
+    sw_lifted: jax.Array
+    td_done: jax.Array
+    lift_done: jax.Array
+    contact_prev: jax.Array
+    t_contact_change: jax.Array
 
 
 def start_data(mx, m, d):
@@ -317,6 +403,8 @@ class MjxPlant:
         sole0 = jnp.asarray(self.sole0)
         ident = jnp.eye(3)
         weight = float(ec.weight)
+        # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
+        am_track_min = 0.01 * weight
 
         def rollout(params, gait, push):
             params.validate(gait)
@@ -332,31 +420,49 @@ class MjxPlant:
             zero = jnp.zeros((), dtype)
             rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
                              zmp_error=zero, slip=zero, forward_distance=zero,
-                             fall_posture_error=zero)
+                             fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
+                             touchdown_error=zero, liftoff_delay=zero)
             sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
                                        correction=jnp.zeros(3))
-            ls0 = LoopState(d=d0, q_ik=q0, swing=sw0, theta=jnp.zeros(2), theta_dot=jnp.zeros(2),
-                            am_level=zero, l_gen=jnp.zeros(3), t_fall_mode=nan,
+            no = jnp.asarray(False)
+            ls0 = LoopState(d=d0, q_ik=q0, swing=sw0, torso_rate_f=jnp.zeros(2, dtype),
+                            am_level=zero, l_ref=jnp.zeros(3, dtype), t_fall_mode=nan,
                             ctrl_at_fall=d0.ctrl, support_anchor=sole0[:, :2],
                             com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
                             zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
                             zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0),
                             force_dz=zero, ankle_phi=jnp.zeros(2, dtype),
-                            ankle_side=gs0.support)
+                            ankle_side=gs0.support,
+                            l_meas=jnp.zeros(3, dtype), tau_meas_f=jnp.zeros(2, dtype),
+                            tau_cmd_f=jnp.zeros(2, dtype), am_sums=jnp.zeros(6, dtype),
+                            sw_lifted=no, td_done=~no, lift_done=~no,
+                            contact_prev=jnp.ones(2, bool), t_contact_change=zero)
 
             def tick(carry, _):
                 ls, gs, rec = carry
                 d = ls.d
                 time = d.time
                 e = est_lib.estimate(mx, d, ec, layout, w)
+                # Measured centroidal angular momentum (about the COM, world, N m s), from
+                # the momentum matrix at the measured posture (also used for what the IK
+                # generates below).
+                a_meas = ik_lib.momentum_matrix(mx, d, ikc)
+                l_meas = a_meas @ d.qvel
                 # Feet in contact are where the robot measures them (the swing foot's
                 # landing replaces the plan once it touches down).
                 sup = gs.support
                 feet = gs.feet.at[sup].set(e.sole_pos[sup, :2])
                 feet = jnp.where(gs.landed, e.sole_pos[:, :2], feet)
                 gs = gs.replace(feet=feet)
-                obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=ls.theta,
-                                      theta_dot=ls.theta_dot)
+                # The posture limiter and the detector's arming read the measured root tilt and
+                # the measured centroidal angular momentum (as the rate of the limiter's posture
+                # model, J theta_dot = L), not a model integrated from the command
+                # (Sec. III-D.2, III-E).
+                # (the rate low-passed over am_filter: the torso's measured angular velocity
+                # carries the servos' vibration, which would toggle the limiter's braking)
+                rate_f = ls.torso_rate_f + (dt / config.am_filter) * (e.torso_rate - ls.torso_rate_f)
+                obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=e.torso_tilt,
+                                      theta_dot=rate_f)
                 gs1, cmd = ctl.controller_step(params, gait, gs, obs, dt)
                 # COG reference: the LIPM (Eq. 1, 20) driven by the commanded CMP, pulled
                 # towards the measured COG with time constant ``com_follow`` so that pushes
@@ -368,13 +474,27 @@ class MjxPlant:
                 err = jnp.clip(ls.zmp_cmd_prev - e.zmp, -config.zmp_feedback_limit, config.zmp_feedback_limit)
                 err_f = ls.zmp_err_f + (dt / config.zmp_filter) * (err - ls.zmp_err_f)
                 err_f = jnp.where(gs.fall_mode, 0.0, err_f)
-                c_xy, v_xy = lipm.propagate_com(c_r, v_r, cmd.cmp + config.zmp_feedback * err_f, dt, w)
+                # The CMP that drives the reference is the one realised: the ZMP plus the
+                # measured torque about the COG (low-passed) while the momentum strategy is in
+                # use, not the commanded offset (a posture limit or a slow servo would
+                # otherwise move the COG reference by torque the body never produced).
+                # For IMPACT_WINDOW s after a sole's contact changes the measured rate is the
+                # impact's, and the previous command stands in for it.
+                s_prev = swing_lib.minjerk_blend(ls.am_level)
+                quiet = time - ls.t_contact_change > IMPACT_WINDOW
+                tau_real = jnp.where(quiet, ls.tau_meas_f, ls.tau_cmd_f)
+                dcmp_real = s_prev * jnp.clip(
+                    jnp.stack([tau_real[1], -tau_real[0]]) / (params.mass * lipm.GRAVITY),
+                    -params.cmp_limit, params.cmp_limit)
+                c_xy, v_xy = lipm.propagate_com(c_r, v_r, cmd.zmp + dcmp_real + config.zmp_feedback * err_f,
+                                                dt, w)
                 com_ref = jnp.concatenate([c_xy, jnp.asarray(params.com_height, dtype)[None]])
                 # Swing foot (Sec. III-F): in single support towards the landing target.
                 swing_side = 1 - sup
                 in_ss = (~gs.landed) & (~gs.fall_mode)
                 sw = swing_lib.swing_step(ls.swing, cmd.target, gs.t, cmd.t_land,
-                                          config.swing_height, dt)
+                                          config.swing_height, dt, config.land_speed,
+                                          config.swing_xy_lead, config.swing_max_speed)
                 rel_act = e.sole_pos[swing_side] - e.sole_pos[sup]
                 rel_ref = sw.pos - e.sole_pos[sup]
                 corr = swing_lib.swing_correction(ls.swing.correction, rel_act, rel_ref,
@@ -396,6 +516,12 @@ class MjxPlant:
                 # heavy robot slid its landed foot by 10 cm that way).
                 ss_targets = sole_targets.at[swing_side].set(swing_target)
                 land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
+                # A landed foot that has not found the floor yet (late touchdown) keeps
+                # descending at the landing speed, at most 2 cm below the floor plane.
+                sink = gs.landed & ~gs.fall_mode & ~e.contact[swing_side]
+                z_land = land_pos[swing_side, 2]
+                land_pos = land_pos.at[swing_side, 2].set(
+                    jnp.where(sink, jnp.maximum(z_land - config.land_speed * dt, -0.02), z_land))
                 sole_targets = jnp.where(in_ss, ss_targets,
                                          jnp.where(gs.fall_mode, sole_targets, land_pos))
                 # Foot force difference control: each sole's share of the weight follows
@@ -416,18 +542,31 @@ class MjxPlant:
                                                   config.ankle_damping_limit, dt)
                 sole_rot = jnp.stack([ident, ident]).at[sup].set(
                     jnp.where(gs.fall_mode, ident, stab_lib.sole_tilt(phi)))
-                # Angular momentum (Eq. 35) and its IK weight, blended by minimum jerk.
+                # Angular momentum (Eq. 35): the reference integrates the commanded torque and
+                # is pulled to the measured momentum (time constant am_follow), so what the
+                # servos did not realise does not pile up in it. The IK weight is high while
+                # balancing torque is asked for (not for the limiter's return to the
+                # reference posture: the root task does that), blended by minimum jerk.
                 tau = momentum.torque_about_com(cmd.dcmp, params.mass)
-                l_ref = ls.l_gen + jnp.concatenate([tau, jnp.zeros(1)]) * dt
-                want = jnp.max(jnp.abs(cmd.dcmp)) > 1e-4
+                probing = jnp.asarray(False)
+                for t0_, t1_, tx_, ty_ in config.am_probe:
+                    on_ = (time >= t0_) & (time < t1_)
+                    tau = tau + jnp.where(on_, jnp.asarray([tx_, ty_], tau.dtype), 0.0)
+                    probing = probing | on_
+                l_ref = (ls.l_ref + jnp.concatenate([tau, jnp.zeros(1)]) * dt
+                         + (dt / config.am_follow) * (l_meas - ls.l_ref))
+                want = (jnp.max(jnp.abs(cmd.dcmp_request)) > config.am_request_min) | probing
                 rate = jnp.where(want, dt / config.am_blend_in, -dt / config.am_blend_out)
                 level = jnp.clip(ls.am_level + rate, 0.0, 1.0)
                 s = swing_lib.minjerk_blend(level)
                 w_am = config.am_weight_off + (config.am_weight_on - config.am_weight_off) * s
+                w0 = ik_lib.default_weights()
+                w_root = w0.root + (config.am_root_weight - w0.root) * s
+                l_ik = l_ref + config.am_lead * jnp.concatenate([ls.tau_cmd_f, jnp.zeros(1, dtype)])
                 targets = ik_lib.IKTargets(sole_pos=sole_targets, sole_rot=sole_rot,
-                                           com=com_ref, root_rot=ident, ang_mom=l_ref, dt=dt,
+                                           com=com_ref, root_rot=ident, ang_mom=l_ik, dt=dt,
                                            q_ref=q0)
-                weights = ik_lib.default_weights().replace(ang_mom=w_am)
+                weights = w0.replace(ang_mom=w_am, root=w_root)
                 q_new, info = ik_lib.ik_step(mx, ikc, ls.q_ik, targets, weights,
                                              config.ik_iterations, params.theta_lim,
                                              linsolve=config.ik_linsolve,
@@ -452,9 +591,10 @@ class MjxPlant:
                     return mjx.step(mx, dd), None
 
                 d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
-                # Posture model of the momentum limiter, and the generated momentum.
-                th1, thd1 = momentum.integrate_posture(ls.theta, ls.theta_dot, cmd.dcmp, params, dt)
-                l_gen = l_ref * s  # what the IK was asked to make (decays when released)
+                # Measured and commanded torques, low-passed alike (COG reference, records).
+                a_f = dt / config.am_filter
+                tau_meas_f = ls.tau_meas_f + a_f * ((l_meas - ls.l_meas)[:2] / dt - ls.tau_meas_f)
+                tau_cmd_f = ls.tau_cmd_f + a_f * (tau - ls.tau_cmd_f)
                 # Records.
                 live = ~(rec.fell | rec.diverged)
                 finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
@@ -469,6 +609,26 @@ class MjxPlant:
                 anchor = jnp.where(gs1.steps != gs.steps, e.sole_pos[:, :2], ls.support_anchor)
                 slip_now = jnp.linalg.norm(e.sole_pos[sup, :2] - ls.support_anchor[sup])
                 slip_now = jnp.where(in_ss_meas & (time > config.standing_time), slip_now, 0.0)
+                # AM tracking sums (pooled x/y): ticks where the command is in use, away from
+                # contact changes (touchdown impacts are not the momentum control's torque).
+                changed = jnp.any(e.contact != ls.contact_prev)
+                t_change = jnp.where(changed, time, ls.t_contact_change)
+                use = ((jnp.abs(tau_cmd_f) > am_track_min) & live & ~gs.fall_mode & (s > 0.5)
+                       & (time - t_change > IMPACT_WINDOW))
+                c_, m_ = jnp.where(use, tau_cmd_f, 0.0), jnp.where(use, tau_meas_f, 0.0)
+                am_sums = ls.am_sums + jnp.stack([c_ @ c_, c_ @ m_, m_ @ m_, jnp.sum(c_),
+                                                  jnp.sum(m_), jnp.sum(use.astype(dtype))])
+                # Contact timing: the swing sole's first contact after it left the floor
+                # against the planned touchdown; the old support's unloading after T_d.
+                walking = live & ~gs.fall_mode & (time > config.standing_time)
+                c_sw = e.contact[swing_side]
+                # (lifted: the sole rose 5 mm; a sole unloading for a tick at lift-off is not
+                # a swing and its reloading no touchdown)
+                lifted = ls.sw_lifted | (~c_sw & (e.sole_pos[swing_side, 2] > 0.005))
+                td_now = walking & lifted & ~ls.td_done & c_sw
+                td_err = gs.t - cmd.t_land
+                lift_now = walking & ~ls.lift_done & ~c_sw
+                new_step = gs1.steps != gs.steps
 
                 def upd(old, new):
                     return jnp.where(live, new, old)
@@ -483,15 +643,25 @@ class MjxPlant:
                     slip=upd(rec.slip, jnp.maximum(rec.slip, slip_now)),
                     forward_distance=upd(rec.forward_distance, e.com[0]),
                     fall_posture_error=jnp.max(jnp.abs(d1.qpos[ctrl_qadr] - ctrl_fall)),
+                    ang_mom_max=upd(rec.ang_mom_max, jnp.maximum(rec.ang_mom_max,
+                                                                 jnp.max(jnp.abs(l_meas[:2])))),
+                    am_gain=rec.am_gain, am_corr=rec.am_corr,
+                    touchdown_error=jnp.where(td_now & (jnp.abs(td_err) > jnp.abs(rec.touchdown_error)),
+                                              td_err, rec.touchdown_error),
+                    liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
+                                            rec.liftoff_delay),
                 )
-                ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, theta=th1, theta_dot=thd1,
-                                am_level=level, l_gen=l_gen, t_fall_mode=t_fm,
+                ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, torso_rate_f=rate_f, am_level=level, l_ref=l_ref, t_fall_mode=t_fm,
                                 ctrl_at_fall=ctrl_fall_start, support_anchor=anchor,
                                 com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
                                 zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
                                 zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0),
                                 land_pos=land_pos, force_dz=dz, ankle_phi=phi,
-                                ankle_side=sup)
+                                ankle_side=sup, l_meas=l_meas,
+                                tau_meas_f=tau_meas_f, tau_cmd_f=tau_cmd_f, am_sums=am_sums,
+                                sw_lifted=lifted & ~new_step, td_done=(ls.td_done | td_now) & ~new_step,
+                                lift_done=(ls.lift_done | lift_now) & ~new_step,
+                                contact_prev=e.contact, t_contact_change=t_change)
                 gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
                 out = None
                 if config.record_trajectory:
@@ -502,12 +672,24 @@ class MjxPlant:
                                in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
                                margin=cmd.margin, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
                                root_tilt=e.root_tilt, ik_com_err=info.com_err, ik_sole_err=info.sole_pos_err,
-                               t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz, ankle_phi=phi)
+                               t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz, ankle_phi=phi,
+                               ang_mom=l_meas, tau_cmd=tau, tau_cmd_f=tau_cmd_f, tau_meas_f=tau_meas_f,
+                               l_ref=l_ref, am_level=level, t_step=gs.t,
+                               t_land=cmd.t_land, landed=gs.landed, contact=e.contact,
+                               touchdown=td_now, touchdown_error=td_err)
                 return (ls1, gs_next, rec1), out
 
             (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,
                                               unroll=config.scan_unroll)
+            n, scc, scm, smm, sc, sm = (ls.am_sums[5], ls.am_sums[0], ls.am_sums[1],
+                                        ls.am_sums[2], ls.am_sums[3], ls.am_sums[4])
+            enough = n >= 25
+            var_c = n * scc - sc * sc
+            var_m = n * smm - sm * sm
+            corr = (n * scm - sc * sm) / jnp.sqrt(jnp.maximum(var_c * var_m, 1e-30))
             rec = rec.replace(
+                am_gain=jnp.where(enough, scm / jnp.maximum(scc, 1e-30), jnp.nan),
+                am_corr=jnp.where(enough, corr, jnp.nan),
                 lead_time=jnp.where(rec.fell & rec.detected, rec.t_fall - rec.t_detect, jnp.nan),
                 detect_to_touch=jnp.where(rec.detected, rec.t_touch - rec.t_detect, jnp.nan),
                 zmp_error=jnp.sqrt(ls.zmp_err2 / jnp.maximum(ls.zmp_n, 1.0)))

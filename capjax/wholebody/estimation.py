@@ -60,6 +60,8 @@ class Estimate:
     the weight). zmp: (2,) m from the sole contact forces (NaN-free: the COM projection
     when nothing touches). fall_contact: bool, a non-foot geom touches the floor.
     root_tilt: (2,) rad, (pitch, roll) of the root link, in the controller's CMP order.
+    root_rate: (2,) rad/s, its rate. torso_tilt, torso_rate: the same for the torso (the
+    upper body that the angular-momentum strategy rotates).
     """
 
     com: jax.Array
@@ -73,6 +75,8 @@ class Estimate:
     fall_contact: jax.Array
     root_tilt: jax.Array
     root_rate: jax.Array
+    torso_tilt: jax.Array
+    torso_rate: jax.Array
 
 
 def com_velocity(mx, d, root_body: int):
@@ -127,9 +131,12 @@ def estimate(mx, d, consts, layout: ContactLayout, omega_):
     w_local = d.qvel[consts.root_dof + 3: consts.root_dof + 6]
     w_world = root_rot @ w_local
     root_rate = jnp.stack([w_world[1], -w_world[0]])  # d(pitch)/dt, d(roll)/dt (small angles)
+    w_torso = d.cvel[consts.torso_body, :3]  # world angular velocity of the torso
     return Estimate(com=com, com_vel=com_vel, cp=cp, sole_pos=sole_pos, sole_rot=sole_rot,
                     sole_force=sole_force, contact=contact, zmp=zmp, fall_contact=fall_contact,
-                    root_tilt=tilt_from_rot(root_rot), root_rate=root_rate)
+                    root_tilt=tilt_from_rot(root_rot), root_rate=root_rate,
+                    torso_tilt=tilt_from_rot(d.xmat[consts.torso_body]),
+                    torso_rate=jnp.stack([w_torso[1], -w_torso[0]]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,6 +147,7 @@ class EstimatorConsts:
     root_dof: int
     sole_sites: tuple[int, int]
     weight: float
+    torso_body: int = 0
 
     @classmethod
     def from_robot(cls, robot):
@@ -147,4 +155,5 @@ class EstimatorConsts:
                    root_dof=int(robot.root_dof_adr),
                    sole_sites=(int(robot.site_id[robot.sole_sites[0]]),
                                int(robot.site_id[robot.sole_sites[1]])),
-                   weight=float(robot.model_mass * 9.80665))
+                   weight=float(robot.model_mass * 9.80665),
+                   torso_body=int(robot.body_id[robot.torso_body]))

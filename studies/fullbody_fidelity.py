@@ -1,0 +1,143 @@
+"""Full-body fidelity report: does the robot do what the controller commands?
+
+Reads (or runs) two full-body sweeps and prints, from their per-rollout records:
+
+- the ablation table of ``fullbody_ablation.toml``: per push direction and cumulative
+  strategy set, the largest impulse recovered below the first fall (N s); whether an added
+  strategy ever shrinks it by more than one grid step; whether the outcome is monotone in
+  the impulse (no recovery above a fall) per direction x set column;
+- angular momentum: the least-squares gain and correlation of the measured torque about
+  the COG (dL/dt of ``A_G(q) qvel``) against the commanded one (Eq. 34), per cell where
+  the momentum strategy was used (``am_gain``, ``am_corr``);
+- contact timing and slip: measured touchdown against the planned one (``touchdown_error``),
+  the old support's unloading after the planned lift-off (``liftoff_delay``), and the
+  largest support-sole slip on every recovered push;
+- fall detection, on the ablation's "full" set and on the default study (``capjax sweep``):
+  missed falls, false alarms among recovered pushes, lead times.
+
+    python studies/fullbody_fidelity.py [--ablation DIR] [--default DIR]
+
+A directory without ``results.nc`` is filled by running its spec first (the ablation:
+260 five-second rollouts, about 3 minutes on a 2-core CPU; the default study about 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def _load(out: Path, spec: str | None):
+    import capjax as cj
+    from capjax.results import load_results
+    f = out / "results.nc"
+    if not f.exists():
+        cj.run_sweep(cj.load_spec(spec) if spec else cj.default_spec(), out=out)
+    return load_results(f)
+
+
+def first_fall_boundary(impulses, fell):
+    """Largest impulse recovered below the first fall (0 if the smallest falls), and whether
+    the column is monotone (no recovery above a fall)."""
+    bad = np.flatnonzero(fell)
+    if bad.size == 0:
+        return float(impulses[-1]), True
+    k = bad[0]
+    best = float(impulses[k - 1]) if k > 0 else 0.0
+    return best, bool(np.all(fell[k:]))
+
+
+def ablation_report(ds):
+    imp = ds["impulse"].values
+    sets = [str(s) for s in ds["strategy_set"].values]
+    dirs = ds["direction"].values
+    fell = (ds["fell"] | ds["diverged"]).transpose("direction", "strategy_set", "impulse").values
+    step = float(np.min(np.diff(imp)))
+    print("\n## Ablation: largest impulse recovered below the first fall (N s)\n")
+    print("| direction | " + " | ".join(sets) + " |")
+    print("| ---: | " + " | ".join("---:" for _ in sets) + " |")
+    n_mono, n_cols, shrink = 0, 0, []
+    for i, d in enumerate(dirs):
+        row, prev = [], None
+        for j, s in enumerate(sets):
+            b, mono = first_fall_boundary(imp, fell[i, j])
+            n_mono += mono
+            n_cols += 1
+            row.append(f"{b:g}" + ("" if mono else "*"))
+            if prev is not None and b < prev - step - 1e-9:
+                shrink.append((float(d), s, prev, b))
+            prev = b
+        print(f"| {d:g} | " + " | ".join(row) + " |")
+    print(f"\n(* not monotone: a recovery above the first fall.) Monotone columns: {n_mono} / "
+          f"{n_cols} ({100.0 * n_mono / n_cols:.0f} %). An added strategy shrinking the "
+          f"boundary by more than one grid step ({step:g} N s): {shrink or 'none'}")
+    return fell
+
+
+def _stats(name, x, unit):
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        print(f"- {name}: no cells")
+        return
+    q = np.percentile(x, [0, 50, 100])
+    print(f"- {name}: n = {x.size}, min {q[0]:.3g}, median {q[1]:.3g}, max {q[2]:.3g} {unit}")
+
+
+def fidelity_report(ds, label):
+    ok = ~(ds["fell"].values | ds["diverged"].values)
+    print(f"\n## {label}: physical fidelity of the recovered pushes ({int(ok.sum())} of {ok.size})\n")
+    _stats("touchdown error (measured - planned)", ds["touchdown_error"].values[ok], "s")
+    te = np.abs(ds["touchdown_error"].values[ok])
+    print(f"  within +-10 ms: {np.mean(te <= 0.010) * 100:.0f} %, within +-20 ms: "
+          f"{np.mean(te <= 0.020) * 100:.0f} %")
+    _stats("lift-off delay (unloading after planned T_d)", ds["liftoff_delay"].values[ok], "s")
+    sl = ds["slip"].values[ok]
+    _stats("support-sole slip", sl, "m")
+    print(f"  below 1 cm: {np.mean(sl < 0.01) * 100:.0f} %")
+    _stats("RMS ZMP error in single support", ds["zmp_error"].values[ok], "m")
+    used = ds["cmp_offset"].values > 0.005
+    _stats("AM gain (measured dL/dt on commanded torque), cells with AM use",
+           ds["am_gain"].values[used], "")
+    _stats("AM correlation, cells with AM use", ds["am_corr"].values[used], "")
+
+
+def detection_report(ds, label):
+    fell = ds["fell"].values | ds["diverged"].values
+    det = ds["detected"].values
+    rec = ~fell
+    false = det & rec
+    print(f"\n## Fall detection, {label}\n")
+    print(f"- falls {int(fell.sum())}, missed (fell, never detected) {int((fell & ~det).sum())}")
+    print(f"- false alarms: {int(false.sum())} of {int(rec.sum())} recovered pushes "
+          f"({100.0 * false.sum() / max(rec.sum(), 1):.1f} %)")
+    lead = ds["lead_time"].values[fell & det]
+    _stats("lead time (fall - detection)", lead, "s")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--ablation", type=Path, default=Path("results/fullbody_ablation"))
+    ap.add_argument("--default", type=Path, default=Path("results/default"))
+    a = ap.parse_args(argv)
+    ab = _load(a.ablation, str(HERE / "fullbody_ablation.toml"))
+    ablation_report(ab)
+    fidelity_report(ab, "Ablation (all sets)")
+    detection_report(ab.sel(strategy_set="full"), "ablation, full set (fall motion on)")
+    de = _load(a.default, None)
+    fidelity_report(de, "Default study")
+    detection_report(de, "default study (detection only)")
+    reg = []
+    for d in de["direction"].values:
+        col = (de["fell"] | de["diverged"]).sel(direction=d).values
+        reg.append((float(d), first_fall_boundary(de["impulse"].values, col)[0]))
+    print("\n## Default study region (largest impulse below the first fall, N s)\n")
+    print(", ".join(f"{d:g}: {b:g}" for d, b in reg))
+
+
+if __name__ == "__main__":
+    main()
