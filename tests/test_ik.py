@@ -165,13 +165,14 @@ def test_kinematics_match_c_mujoco(rig):
 
 
 def test_measured_momentum_matrix_matches_c_mujoco(rig):
-    """The plant's measured centroidal angular momentum (``ik.momentum_matrix`` with the
-    IK's masks, times qvel) is C MuJoCo's subtree_angmom of the root."""
+    """The plant's measured centroidal angular momentum (``ik.centroidal_momentum``, the
+    IK's masked momentum matrix times qvel) is C MuJoCo's subtree_angmom of the root."""
     robot, mx, c = rig
     m = robot.mj_model
     d = mujoco.MjData(m)
     root = robot.body_id[robot.root_body]
-    f = jax.jit(lambda q, v: ik_mod.momentum_matrix(mx, forward_kinematics(mx, q), c) @ v)
+    f = jax.jit(lambda q, v: ik_mod.centroidal_momentum(
+        mx, forward_kinematics(mx, q).replace(qvel=v), c))
     rng = np.random.default_rng(2)
     for _ in range(3):
         q, v = _random_state(robot, rng)

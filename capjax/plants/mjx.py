@@ -84,8 +84,9 @@ class MjxConfig:
     the root-orientation weight goes from its default (1e-2) to ``am_root_weight``, so
     the posture task yields to the momentum task (the root tilt stays within
     ``theta_lim`` by the IK's limit). am_filter: time constant (s) of the low-pass on the
-    momentum rates (the IK's generated torque that drives the COG reference, and the
-    measured/commanded torques of the tracking records). am_follow: time constant (s)
+    momentum rates (the measured torque that drives the COG reference and, alike, the
+    measured and commanded torques of the tracking records) and on the torso rate the
+    limiter reads. am_follow: time constant (s)
     with which the momentum reference ``L_ref`` (Eq. 35: integrated from the commanded
     torque) is pulled to the measured momentum, as the COG reference is (``com_follow``).
     am_request_min: the CMP offset request (m) above which the momentum task is blended in
@@ -94,11 +95,11 @@ class MjxConfig:
     request would otherwise free the upper body). am_probe: a calibration input: tuples
     ``(t_start, t_end, tau_x, tau_y)`` (s, N m) of torque about the COG commanded to the
     momentum task in addition to the controller's (the task is on while one is active);
-    empty (default) in every study. am_lead: s by which the IK's momentum target leads
-    the reference (``L_ref + am_lead tau``, the filtered command): the position servos
-    realise the IK's posture about that much later, so without it the measured torque
-    lags the command by that delay. It measures how well a robot realises commanded
-    angular momentum, independently of the controller. fall_motion_time: s.
+    empty (default) in every study. It measures how well a robot realises commanded
+    angular momentum, independently of the controller. am_lead: s by which the IK's
+    momentum target leads the reference (``L_ref + am_lead tau``, the filtered command):
+    the position servos realise the IK's posture about that much later, so without it the
+    measured torque lags the command by that delay. fall_motion_time: s.
     fall_com_ratio: COG height fraction of nominal below which the robot has fallen.
     com_follow: time constant (s) with which the COG reference is pulled to the measured.
     zmp_feedback, zmp_filter: the stabiliser below the pattern generator: the COG
@@ -443,23 +444,19 @@ class MjxPlant:
                 d = ls.d
                 time = d.time
                 e = est_lib.estimate(mx, d, ec, layout, w)
-                # Measured centroidal angular momentum (about the COM, world, N m s), from
-                # the momentum matrix at the measured posture (also used for what the IK
-                # generates below).
-                a_meas = ik_lib.momentum_matrix(mx, d, ikc)
-                l_meas = a_meas @ d.qvel
+                # Measured centroidal angular momentum (about the COM, world, N m s).
+                l_meas = ik_lib.centroidal_momentum(mx, d, ikc)
                 # Feet in contact are where the robot measures them (the swing foot's
                 # landing replaces the plan once it touches down).
                 sup = gs.support
                 feet = gs.feet.at[sup].set(e.sole_pos[sup, :2])
                 feet = jnp.where(gs.landed, e.sole_pos[:, :2], feet)
                 gs = gs.replace(feet=feet)
-                # The posture limiter and the detector's arming read the measured root tilt and
-                # the measured centroidal angular momentum (as the rate of the limiter's posture
-                # model, J theta_dot = L), not a model integrated from the command
-                # (Sec. III-D.2, III-E).
-                # (the rate low-passed over am_filter: the torso's measured angular velocity
-                # carries the servos' vibration, which would toggle the limiter's braking)
+                # The posture limiter and the detector's arming read the measured posture of
+                # the upper body that the momentum strategy rotates (torso tilt and rate), not
+                # a model integrated from the command (Sec. III-D.2, III-E). The rate is
+                # low-passed over am_filter: the torso's measured angular velocity carries the
+                # servos' vibration, which would toggle the limiter's braking.
                 rate_f = ls.torso_rate_f + (dt / config.am_filter) * (e.torso_rate - ls.torso_rate_f)
                 obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=e.torso_tilt,
                                       theta_dot=rate_f)
@@ -651,7 +648,8 @@ class MjxPlant:
                     liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
                                             rec.liftoff_delay),
                 )
-                ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, torso_rate_f=rate_f, am_level=level, l_ref=l_ref, t_fall_mode=t_fm,
+                ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, torso_rate_f=rate_f, am_level=level,
+                                l_ref=l_ref, t_fall_mode=t_fm,
                                 ctrl_at_fall=ctrl_fall_start, support_anchor=anchor,
                                 com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
                                 zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
@@ -681,8 +679,7 @@ class MjxPlant:
 
             (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,
                                               unroll=config.scan_unroll)
-            n, scc, scm, smm, sc, sm = (ls.am_sums[5], ls.am_sums[0], ls.am_sums[1],
-                                        ls.am_sums[2], ls.am_sums[3], ls.am_sums[4])
+            scc, scm, smm, sc, sm, n = ls.am_sums
             enough = n >= 25
             var_c = n * scc - sc * sc
             var_m = n * smm - sm * sm

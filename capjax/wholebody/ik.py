@@ -79,7 +79,6 @@ __all__ = [
     "limit_tilt_rot",
     "targets_at",
     "centroidal_momentum",
-    "momentum_matrix",
 ]
 
 _LAMBDA0 = 1e-6          # Sugihara's constant damping term
@@ -262,16 +261,10 @@ def _momentum_matrix(mx: Any, d: Any, c: IKConstants) -> jax.Array:
                                     c.root_body)
 
 
-def momentum_matrix(mx: Any, d: Any, c: IKConstants) -> jax.Array:
-    """(3, nv) centroidal momentum matrix ``A_G(q)`` of MJX data ``d`` (after kinematics
-    and ``com_pos``): ``A_G qvel`` is the angular momentum about the robot's COM (N m s,
-    world axes), the same as C MuJoCo's ``subtree_angmom`` of the root."""
-    return _momentum_matrix(mx, d, c)
-
-
 def centroidal_momentum(mx: Any, d: Any, c: IKConstants) -> jax.Array:
-    """(3,) centroidal angular momentum ``A_G(q) qvel`` of MJX data ``d`` (N m s, about
-    the robot's COM, world axes): the measured counterpart of the IK's momentum task."""
+    """(3,) centroidal angular momentum ``A_G(q) qvel`` of MJX data ``d`` (after kinematics
+    and ``com_pos``; N m s, about the robot's COM, world axes), the same as C MuJoCo's
+    ``subtree_angmom`` of the root: the measured counterpart of the IK's momentum task."""
     return _momentum_matrix(mx, d, c) @ d.qvel
 
 
