@@ -1,4 +1,4 @@
-"""Command line: ``capjax sweep | boundary | tune | render | plot | spec | bench``.
+"""Command line: ``capjax sweep | boundary | tune | render | plot | spec | bench | robot``.
 
 Examples::
 
@@ -14,6 +14,7 @@ Examples::
     capjax spec --plant lipm > my_lipm_study.toml
     capjax bench                                   # every speed figure side by side
     capjax bench --plant lipm --batches 4096 65536
+    capjax robot check path/to/mybot               # what a robot model has and lacks
 """
 
 from __future__ import annotations
@@ -199,6 +200,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", nargs="?", default=None, metavar="SPEC")
     p.add_argument("--plant", choices=PLANTS, default=None,
                    help="print the embedded default study of this plant (default: mjx)")
+
+    p = sub.add_parser("robot", help="bring your own robot: check an MJCF or robot "
+                       "directory against what capjax needs",
+                       description="Robot models. `capjax robot check PATH` reports each "
+                       "requirement of robots/README.md (leg joints and their order, "
+                       "<position> servos, sole contact spheres, sites, IMU sensors, "
+                       "floor-touching geoms, postures, mass vs spec) as PASS, WARN or FAIL "
+                       "with what to change; exit status 1 if any FAIL. Robots are found by "
+                       "name in $CAPJAX_ROBOT_PATH (directories separated by "
+                       f"'{os.pathsep}'), then among the robots shipped with capjax.")
+    rsub = p.add_subparsers(dest="robot_command", metavar="ACTION", required=True)
+    rp = rsub.add_parser("check", help="check a robot (name, directory, spec.toml or MJCF)",
+                         description="Check PATH: a robot name, a robot directory holding "
+                         "spec.toml, a spec.toml, or a bare MJCF (model-level checks only, "
+                         "feet found as the lowest bodies on each side).")
+    rp.add_argument("path", metavar="PATH", help="robot name, directory, spec.toml or MJCF")
+    rsub.add_parser("list", help="the robots found by name, with their spec paths")
 
     p = sub.add_parser("bench", help="steps per second on this device: bare MJX, closed "
                        "loop, C MuJoCo, LIPM, a timed sweep",
@@ -508,6 +526,19 @@ def cmd_spec(args) -> int:
     return 0
 
 
+def cmd_robot(args) -> int:
+    from capjax import robots
+    if args.robot_command == "list":
+        print("search path (CAPJAX_ROBOT_PATH, then the packaged robots): "
+              + os.pathsep.join(str(d) for d in robots.robot_search_path()))
+        for n in robots.available_robots():
+            print(f"  {n}: {robots.resolve_robot(n)}")
+        return 0
+    items = robots.check_robot(args.path)
+    print(robots.format_check(items))
+    return 0 if all(i.ok for i in items) else 1
+
+
 def _report(out: Path, written) -> None:
     print(f"wrote into {out}/:")
     for p in written:
@@ -533,7 +564,7 @@ def main(argv=None) -> int:
             bench.run(args)
             return 0
         return {"sweep": cmd_sweep, "boundary": cmd_boundary, "tune": cmd_tune, "render": cmd_render,
-                "plot": cmd_plot,
+                "plot": cmd_plot, "robot": cmd_robot,
                 "spec": cmd_spec}[args.command](args)
     except SweepInterrupted as e:
         print(f"capjax: {e}", file=sys.stderr)

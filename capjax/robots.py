@@ -1,9 +1,13 @@
 """Robot models: MJCF + TOML spec -> a frozen :class:`Robot` with resolved indices.
 
-Each robot lives in ``robots/<name>/`` at the repository root: an MJCF file (primitive
-geoms only) and a ``spec.toml`` that names the joints, bodies, sites and sensors the
+Each robot lives in a directory ``<name>/``: an MJCF file (primitive geoms) and a
+``spec.toml`` that names the joints, bodies, sites and sensors the
 controller needs, the sole rectangle, the nominal and fall postures and a few targets
 (mass, height, COM height, ``theta_lim``). ``robots/README.md`` documents every field.
+Robots are found by name in ``$CAPJAX_ROBOT_PATH`` (directories separated by
+``os.pathsep``), then among the robots shipped with capjax (the repository's ``robots/``,
+carried inside the wheel), or by path (:func:`resolve_robot`). :func:`check_robot`
+(``capjax robot check``) lists what a model has and lacks.
 
 The loader checks the spec against the MJCF (every name must exist, postures must lie in
 the joint ranges, only sole and fall bodies may touch the floor, no self-collision) and
@@ -24,6 +28,7 @@ Example::
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 import types
 from collections.abc import Mapping
@@ -38,16 +43,33 @@ from capjax.errors import ConfigError, RobotModelError
 __all__ = [
     "LEG_JOINT_ORDER",
     "ROBOTS_DIR",
+    "ROBOT_PATH_ENV",
     "Robot",
     "SoleGeometry",
     "SolverSettings",
     "available_robots",
     "load_robot",
     "mjx_model",
+    "resolve_robot",
+    "robot_search_path",
 ]
 
-#: Directory holding one sub-directory per robot (``<name>/spec.toml`` + MJCF).
-ROBOTS_DIR: Path = Path(__file__).resolve().parent.parent / "robots"
+def _packaged_robots_dir() -> Path:
+    here = Path(__file__).resolve().parent
+    # A wheel ships the repository's robots/ as the data package capjax/_robots
+    # (pyproject.toml); a checkout (PYTHONPATH or an editable install) has robots/ beside
+    # capjax/.
+    inside = here / "_robots"
+    return inside if inside.is_dir() else here.parent / "robots"
+
+
+#: Directory of the robots shipped with capjax, one sub-directory per robot
+#: (``<name>/spec.toml`` + MJCF).
+ROBOTS_DIR: Path = _packaged_robots_dir()
+
+#: Environment variable: directories (``os.pathsep``-separated) searched for
+#: ``<name>/spec.toml`` before :data:`ROBOTS_DIR`.
+ROBOT_PATH_ENV = "CAPJAX_ROBOT_PATH"
 
 #: Order of the six leg joints in ``joints.left_leg`` / ``joints.right_leg``.
 LEG_JOINT_ORDER: tuple[str, ...] = (
@@ -280,25 +302,82 @@ def mjx_model(robot: Robot) -> Any:
 # --------------------------------------------------------------------------------------
 # Loading
 # --------------------------------------------------------------------------------------
+def robot_search_path() -> tuple[Path, ...]:
+    """Directories searched for robots by name: those of ``$CAPJAX_ROBOT_PATH``
+    (``os.pathsep``-separated, in order), then :data:`ROBOTS_DIR`."""
+    extra = [Path(p).expanduser() for p in os.environ.get(ROBOT_PATH_ENV, "").split(os.pathsep)
+             if p.strip()]
+    return (*extra, ROBOTS_DIR)
+
+
 def available_robots() -> tuple[str, ...]:
-    """Names of the robots under :data:`ROBOTS_DIR` (sub-directories with a spec.toml)."""
-    if not ROBOTS_DIR.is_dir():
-        return ()
-    return tuple(sorted(p.parent.name for p in ROBOTS_DIR.glob("*/spec.toml")))
+    """Names of the robots on :func:`robot_search_path` (sub-directories with a spec.toml)."""
+    names = {p.parent.name for d in robot_search_path() if d.is_dir()
+             for p in d.glob("*/spec.toml")}
+    return tuple(sorted(names))
+
+
+def is_robot_path(name_or_path: str | Path) -> bool:
+    """Whether a robot argument is a path (has a directory separator, starts with ``.`` or
+    ``~``, or ends in ``.toml``) rather than a name to look up."""
+    s = str(name_or_path)
+    return "/" in s or os.sep in s or s.startswith(("~", ".")) or s.endswith(".toml")
+
+
+def _where_looked() -> str:
+    dirs = robot_search_path()
+    env = [str(d) for d in dirs[:-1]]
+    return (f"{ROBOT_PATH_ENV}: {', '.join(env) if env else '(unset)'}; packaged robots: "
+            f"{dirs[-1]}")
+
+
+def resolve_robot(name_or_path: str | Path, base_dir: str | Path | None = None) -> Path:
+    """The ``spec.toml`` of a robot given by name or by path.
+
+    A name is looked up as ``<dir>/<name>/spec.toml`` in each directory of
+    :func:`robot_search_path` (``$CAPJAX_ROBOT_PATH`` first, then the packaged robots). A
+    path is a robot directory holding a ``spec.toml`` or the ``spec.toml`` itself; a
+    relative one is taken from ``base_dir`` (default: the working directory).
+
+    Raises:
+        RobotModelError: nothing found; the message lists where it looked.
+    """
+    s = str(name_or_path)
+    if not s.strip():
+        raise RobotModelError("robot: empty name; give a robot name "
+                              f"({', '.join(available_robots()) or 'none available'}) or a path")
+    if not is_robot_path(name_or_path):
+        for d in robot_search_path():
+            if (d / s / "spec.toml").is_file():
+                return (d / s / "spec.toml").resolve()
+        if not Path(s).is_dir():  # a bare directory name in the working dir still works
+            raise RobotModelError(
+                f"unknown robot {s!r}: no {s}/spec.toml in {_where_looked()}. Available "
+                f"robots are {', '.join(available_robots()) or '(none)'}; or give a path to "
+                f"a robot directory or its spec.toml (e.g. ./{s})")
+    p = Path(s).expanduser()
+    if not p.is_absolute() and base_dir is not None:
+        p = Path(base_dir) / p
+    p = p.resolve()
+    if p.is_dir():
+        if (p / "spec.toml").is_file():
+            return p / "spec.toml"
+        raise RobotModelError(f"robot path {s!r}: directory {p} holds no spec.toml (see "
+                              f"robots/README.md; `capjax robot check {p}` lists what is "
+                              f"needed)")
+    if p.is_file():
+        if p.suffix == ".toml":
+            return p
+        raise RobotModelError(
+            f"robot path {s!r}: {p} is not a spec.toml; capjax needs a spec.toml naming the "
+            f"MJCF's joints, sites and sensors (robots/README.md; `capjax robot check {p}` "
+            f"lists what the MJCF has and lacks)")
+    raise RobotModelError(f"robot path {s!r}: {p} does not exist"
+                          + (f" (relative paths are taken from {base_dir})" if base_dir else ""))
 
 
 def _resolve_spec_path(name_or_path: str | Path) -> Path:
-    s = str(name_or_path)
-    if s in available_robots():
-        return ROBOTS_DIR / s / "spec.toml"
-    p = Path(name_or_path)
-    if p.is_dir() and (p / "spec.toml").is_file():
-        return p / "spec.toml"
-    if p.suffix == ".toml" and p.is_file():
-        return p
-    raise RobotModelError(
-        f"unknown robot {s!r}: available robots are {', '.join(available_robots()) or '(none)'}"
-        f" (in {ROBOTS_DIR}); or pass a path to a spec.toml or a directory holding one")
+    return resolve_robot(name_or_path)
 
 
 class _Spec:
@@ -660,3 +739,619 @@ def _inertia_about_com(m, d) -> tuple:
         inertia += (rot @ np.diag(m.body_inertia[b]) @ rot.T
                     + m.body_mass[b] * (r @ r * np.eye(3) - np.outer(r, r)))
     return (float(inertia[1, 1]), float(inertia[0, 0]))
+
+
+# --------------------------------------------------------------------------------------
+# Checking a model: what capjax needs, what is present, what is missing
+# --------------------------------------------------------------------------------------
+#: (axis, sign) of each leg joint role in LEG_JOINT_ORDER (robots/README.md, Conventions).
+_LEG_AXES = ("z", "x", "y", "y", "y", "x")
+_SENSOR_TYPES = {"gyro": mujoco.mjtSensor.mjSENS_GYRO,
+                 "accelerometer": mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+                 "framequat": mujoco.mjtSensor.mjSENS_FRAMEQUAT}
+_REQUIRED_FIELDS = (
+    "name", "mjcf", "mass", "height", "com_height", "foot_width", "theta_lim",
+    "bodies.root", "bodies.torso", "bodies.sole_left", "bodies.sole_right", "bodies.fall",
+    "bodies.floor_geom", "joints.root", "joints.left_leg", "joints.right_leg",
+    "sites.sole_left", "sites.sole_right", "sites.push", "sites.imu",
+    "sensors.gyro", "sensors.accelerometer", "sensors.framequat",
+    "sole.front", "sole.back", "sole.inner", "sole.outer", "nominal")
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckItem:
+    """One line of :func:`check_robot`'s report.
+
+    ``status``: ``"pass"``, ``"fail"`` (capjax cannot use the model as it is) or
+    ``"warn"`` (it loads, but departs from robots/README.md's rules). ``hint``: what to
+    change, often an MJCF snippet.
+    """
+
+    item: str
+    status: str
+    detail: str
+    hint: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.status != "fail"
+
+
+def _get(data: dict, key: str) -> Any:
+    node: Any = data
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _axis_name(v: np.ndarray) -> str:
+    """'+y', '-x', ... for a unit vector within 10 degrees of a world axis, else the vector."""
+    i = int(np.argmax(np.abs(v)))
+    if abs(v[i]) < np.cos(np.deg2rad(10.0)):
+        return "(" + ", ".join(f"{x:.2f}" for x in v) + ")"
+    return ("+" if v[i] > 0 else "-") + "xyz"[i]
+
+
+def _body_geoms_box(m: mujoco.MjModel, b: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Bounding box (lo, hi) in body ``b``'s frame of all its geoms (visual ones too)."""
+    pts = []
+    for g in range(m.ngeom):
+        if m.geom_bodyid[g] != b or m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE:
+            continue
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+        rot = rot.reshape(3, 3)
+        c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                for sz in (-1, 1):
+                    pts.append(m.geom_pos[g] + rot @ (c + h * np.array([sx, sy, sz])))
+    if not pts:
+        return None
+    pts = np.array(pts)
+    return pts.min(axis=0), pts.max(axis=0)
+
+
+def sole_snippet(m: mujoco.MjModel, foot: str, radius: float = 0.01) -> str:
+    """MJCF lines for the 4 sole spheres and the sole site of body ``foot``, from the
+    bounding box of its geoms (in the foot frame; assumes the foot's x axis points forward
+    and z up with the joints at zero, as robots/README.md's conventions)."""
+    b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, foot)
+    box = _body_geoms_box(m, b) if b >= 0 else None
+    if box is None:
+        return f"<!-- body {foot!r} has no geoms to size a sole from -->"
+    lo, hi = box
+    z = lo[2] + radius
+    pre = foot.removesuffix("_link").removesuffix("_foot") or foot
+    lines = [f"<!-- in body {foot!r}: sole {hi[0] - lo[0]:.3f} x {hi[1] - lo[1]:.3f} m from "
+             f"its geoms' bounding box; set the mesh geoms to contype=\"0\" "
+             f"conaffinity=\"0\" -->"]
+    for tag, x, y in (("fl", hi[0], hi[1]), ("fr", hi[0], lo[1]),
+                      ("bl", lo[0], hi[1]), ("br", lo[0], lo[1])):
+        lines.append(f'<geom name="{pre}_sole_{tag}" type="sphere" size="{radius:g}" '
+                     f'pos="{x:.4f} {y:.4f} {z:.4f}" contype="0" conaffinity="1" '
+                     f'condim="3" mass="0"/>')
+    lines.append(f'<site name="{pre}_sole" pos="{(lo[0] + hi[0]) / 2:.4f} '
+                 f'{(lo[1] + hi[1]) / 2:.4f} {lo[2]:.4f}" size="0.01"/>')
+    return "\n".join(lines)
+
+
+def position_snippet(m: mujoco.MjModel, joints: list[int], kp: float = 1000.0) -> str:
+    """``<position>`` servo lines for ``joints`` (ids), ``ctrlrange`` = the joint range and
+    ``forcerange`` from an existing actuator of the joint where there is one. ``kp``
+    (Nm/rad) is a placeholder; kv = kp / 50 as the shipped robots (robots/README.md)."""
+    lines = []
+    for j in joints:
+        n = m.joint(j).name
+        fr = ""
+        for a in range(m.nu):
+            if m.actuator_trnid[a, 0] == j and m.actuator_forcelimited[a]:
+                fr = f' forcerange="{m.actuator_forcerange[a, 0]:g} {m.actuator_forcerange[a, 1]:g}"'
+            elif m.actuator_trnid[a, 0] == j and m.actuator_ctrllimited[a] and \
+                    m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE:
+                g = m.actuator_gainprm[a, 0] or 1.0  # a motor's ctrlrange x gear is its torque
+                lim = np.abs(m.actuator_ctrlrange[a] * g * m.actuator_gear[a, 0]).max()
+                fr = f' forcerange="{-lim:g} {lim:g}"'
+        lines.append(f'<position name="{n}" joint="{n}" kp="{kp:g}" kv="{kp / 50:g}" '
+                     f'inheritrange="1"{fr}/>')
+    return "\n".join(lines)
+
+
+def _actuator_kind(m: mujoco.MjModel, a: int) -> str:
+    """'position' for a <position> servo (fixed gain kp, affine bias -kp q - kv qdot)."""
+    if m.actuator_trntype[a] != mujoco.mjtTrn.mjTRN_JOINT:
+        return "non-joint"
+    gt, bt = m.actuator_gaintype[a], m.actuator_biastype[a]
+    kp, b = m.actuator_gainprm[a, 0], m.actuator_biasprm[a]
+    if gt == mujoco.mjtGain.mjGAIN_FIXED and bt == mujoco.mjtBias.mjBIAS_AFFINE and kp > 0 \
+            and abs(b[0]) < 1e-12 and np.isclose(b[1], -kp):
+        return "position"
+    if gt == mujoco.mjtGain.mjGAIN_FIXED and bt == mujoco.mjtBias.mjBIAS_NONE:
+        return "motor (torque)"
+    if bt == mujoco.mjtBias.mjBIAS_AFFINE and abs(b[1]) < 1e-12:
+        return "velocity"
+    return "other"
+
+
+def _find_inputs(path: str | Path) -> tuple[Path | None, Path | None, list[CheckItem]]:
+    """(spec path, MJCF path, items) for a robot name, directory, spec.toml or MJCF."""
+    s = str(path)
+    p = Path(s).expanduser()
+    if not p.exists() and not is_robot_path(s):
+        try:
+            p = resolve_robot(s)
+        except RobotModelError as e:
+            return None, None, [CheckItem("input", "fail", str(e))]
+    if not p.exists():
+        return None, None, [CheckItem("input", "fail", f"{p} does not exist")]
+    p = p.resolve()
+    if p.is_dir():
+        if (p / "spec.toml").is_file():
+            p = p / "spec.toml"
+        else:
+            xmls = sorted(p.glob("*.xml"))
+            if len(xmls) != 1:
+                return None, None, [CheckItem(
+                    "input", "fail", f"{p} holds no spec.toml and {len(xmls)} MJCF files "
+                    f"({', '.join(x.name for x in xmls) or 'none'}); pass the MJCF itself")]
+            p = xmls[0]
+    if p.suffix == ".toml":
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as e:
+            return p, None, [CheckItem("spec.toml", "fail", f"{p}: not valid TOML ({e})")]
+        mj = data.get("mjcf")
+        if not isinstance(mj, str):
+            return p, None, [CheckItem("spec.toml", "fail", f"{p}: no 'mjcf' field naming "
+                                       f"the MJCF file")]
+        x = (p.parent / mj).resolve()
+        if not x.is_file():
+            return p, None, [CheckItem("spec.toml", "fail", f"{p}: mjcf = {mj!r}: {x} does "
+                                       f"not exist")]
+        return p, x, []
+    # an MJCF: use the spec.toml beside it if that spec names this file
+    sp = p.parent / "spec.toml"
+    if sp.is_file():
+        try:
+            mj = tomllib.loads(sp.read_text()).get("mjcf")
+        except tomllib.TOMLDecodeError:
+            mj = None
+        if isinstance(mj, str) and (sp.parent / mj).resolve() == p:
+            return sp, p, []
+    return None, p, []
+
+
+def check_robot(path: str | Path) -> list[CheckItem]:
+    """Check a robot model against what capjax needs (robots/README.md) and report each
+    requirement as present or missing.
+
+    ``path``: a robot name, a robot directory, its ``spec.toml`` or a bare MJCF file.
+    With a spec the names it gives are checked against the MJCF and the model must load
+    (:func:`load_robot` is the last item). A bare MJCF (no spec.toml beside it naming it)
+    gets the model-level checks, with the feet found as the lowest bodies on either side
+    of the root, and fails the spec item: capjax needs a spec.toml to sweep it. Failing
+    items carry a hint, e.g. the MJCF lines of sole spheres or ``<position>`` servos.
+    """
+    spec_path, mjcf_path, items = _find_inputs(path)
+    if mjcf_path is None:
+        return items
+    data: dict[str, Any] = {}
+    if spec_path is not None:
+        data = tomllib.loads(spec_path.read_text())
+        missing = [k for k in _REQUIRED_FIELDS if _get(data, k) is None]
+        items.append(CheckItem(
+            "spec.toml fields", "fail" if missing else "pass",
+            f"{spec_path}: missing {', '.join(missing)}" if missing
+            else f"{spec_path}: every required field is present",
+            "robots/README.md, 'spec.toml fields', says what each means" if missing else ""))
+    else:
+        items.append(CheckItem(
+            "spec.toml", "fail", f"no spec.toml naming {mjcf_path.name} beside it: capjax "
+            "needs one to load or sweep the robot (the items below check the MJCF alone)",
+            "copy robots/chidori/spec.toml next to the MJCF and fill in the names this "
+            "report finds (robots/README.md, 'Bringing your own robot')"))
+    try:
+        m = mujoco.MjModel.from_xml_path(str(mjcf_path))
+    except ValueError as e:
+        items.append(CheckItem("MJCF", "fail", f"{mjcf_path}: MuJoCo cannot compile it: {e}"))
+        return items
+    items.append(CheckItem("MJCF", "pass", f"{mjcf_path} compiles: {m.nbody - 1} bodies, "
+                           f"{m.njnt} joints, {m.nu} actuators, {m.ngeom} geoms"))
+    items += _check_model(m, data, spec_path is not None)
+    if spec_path is not None and all(i.ok for i in items):
+        try:
+            load_robot(spec_path)
+            items.append(CheckItem("load_robot", "pass", "capjax.robots.load_robot loads it"))
+        except (RobotModelError, ConfigError) as e:
+            items.append(CheckItem("load_robot", "fail", str(e)))
+    return items
+
+
+def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckItem]:
+    items: list[CheckItem] = []
+    add = items.append
+    B, J, S, G = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE,
+                  mujoco.mjtObj.mjOBJ_GEOM)
+
+    def named(obj, key: str, what: str) -> int:
+        """id of the object the spec's ``key`` names; a fail item if absent (-1)."""
+        n = _get(data, key)
+        if not isinstance(n, str):
+            return -1
+        i = mujoco.mj_name2id(m, obj, n)
+        if i < 0:
+            add(CheckItem(key, "fail", f"{what} {n!r} is not in the MJCF"))
+        return i
+
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)  # joints at zero (qpos0): axes in the world frame
+
+    # ---- floor -----------------------------------------------------------------------
+    planes = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0
+              and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE]
+    floor = named(G, "bodies.floor_geom", "floor geom") if has_spec else \
+        (planes[0] if planes else -1)
+    if floor >= 0:
+        ok = floor in planes
+        add(CheckItem("floor", "pass" if ok else "fail",
+                      f"geom {m.geom(floor).name or floor!r} is "
+                      + ("a plane on the world body" if ok else "not a plane on the world body")))
+    elif not has_spec:
+        add(CheckItem("floor", "fail", "no plane geom on the world body",
+                      '<geom name="floor" type="plane" size="0 0 0.05" contype="1" '
+                      'conaffinity="0"/>  (in <worldbody>)'))
+
+    # ---- root ------------------------------------------------------------------------
+    free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    root_j = named(J, "joints.root", "joint") if has_spec else (free[0] if free else -1)
+    root_b = named(B, "bodies.root", "body") if has_spec else \
+        (int(m.jnt_bodyid[root_j]) if root_j >= 0 else -1)
+    if root_j >= 0:
+        ok = root_j in free and (root_b < 0 or int(m.jnt_bodyid[root_j]) == root_b)
+        add(CheckItem("root joint", "pass" if ok else "fail",
+                      f"joint {m.joint(root_j).name!r} is "
+                      + ("a free joint" if root_j in free else "not a free joint")
+                      + f" on body {m.body(int(m.jnt_bodyid[root_j])).name!r}"))
+    elif not has_spec:
+        add(CheckItem("root joint", "fail", "no free joint: the robot must float",
+                      '<freejoint name="root"/>  (in the pelvis body)'))
+    if root_b < 0:
+        return items
+
+    # ---- feet and legs ---------------------------------------------------------------
+    def lowest_body(side: int) -> int:
+        best, z_best = -1, np.inf
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            if b == 0 or (d.xpos[b, 1] - d.xpos[root_b, 1]) * side <= 0:
+                continue
+            z = d.geom_xpos[g, 2] - np.abs(d.geom_xmat[g].reshape(3, 3)[2]) @ m.geom_aabb[g, 3:] \
+                + d.geom_xmat[g].reshape(3, 3)[2] @ m.geom_aabb[g, :3]
+            if z < z_best:
+                best, z_best = b, z
+        return best
+
+    feet = {}
+    for side, key, sgn in (("left", "bodies.sole_left", 1), ("right", "bodies.sole_right", -1)):
+        if has_spec:
+            feet[side] = named(B, key, "body")
+        else:
+            feet[side] = lowest_body(sgn)
+            if feet[side] >= 0:
+                add(CheckItem(f"{side} foot", "pass", f"body {m.body(feet[side]).name!r} "
+                              "(the lowest body on that side; set bodies.sole_"
+                              f"{side} to it)"))
+            else:
+                add(CheckItem(f"{side} foot", "fail", "no body on that side of the root"))
+
+    all_named: list[int] = []
+    for side in ("left", "right"):
+        foot = feet[side]
+        if foot < 0:
+            continue
+        chain, b = [], foot
+        while b not in (0, root_b):
+            chain += [j for j in range(m.njnt) if m.jnt_bodyid[j] == b][::-1]
+            b = int(m.body_parentid[b])
+        chain = chain[::-1]
+        if b != root_b:
+            add(CheckItem(f"{side} leg joints", "fail", f"foot {m.body(foot).name!r} does not "
+                          f"hang below the root body {m.body(root_b).name!r}"))
+            continue
+        desc = " ".join(f"{m.joint(j).name}({_axis_name(d.xaxis[j])})" for j in chain)
+        names = _get(data, f"joints.{side}_leg") if has_spec else None
+        hinges = [j for j in chain if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+        if has_spec and isinstance(names, list):
+            ids = [mujoco.mj_name2id(m, J, str(n)) for n in names]
+            absent = [n for n, i in zip(names, ids) if i < 0]
+            if len(names) != 6 or absent or sorted(ids) != sorted(chain):
+                add(CheckItem(f"joints.{side}_leg", "fail",
+                              f"lists {names}" + (f"; not in the MJCF: {absent}" if absent else "")
+                              + f"; the chain {m.body(root_b).name} -> {m.body(foot).name} "
+                              f"is: {desc}",
+                              f"list the 6 hinge joints of the chain in the order "
+                              f"{', '.join(LEG_JOINT_ORDER)}"))
+                continue
+            order = ids
+        else:
+            if len(hinges) != 6 or len(hinges) != len(chain):
+                add(CheckItem(f"{side} leg joints", "fail",
+                              f"the chain {m.body(root_b).name} -> {m.body(foot).name} has "
+                              f"{len(chain)} joints ({desc}); capjax needs 6 hinges "
+                              f"({', '.join(LEG_JOINT_ORDER)})"))
+                continue
+            order = hinges
+        all_named += order
+        axes = [_axis_name(d.xaxis[j]) for j in order]
+        want = [f"+{a}" for a in _LEG_AXES]
+        roles = ", ".join(f"{r}={m.joint(j).name}({a})" for r, j, a in
+                          zip(LEG_JOINT_ORDER, order, axes))
+        if axes == want:
+            add(CheckItem(f"{side} leg joints", "pass", roles))
+        else:
+            bad = [f"{r} is {a}, expected {w}" for r, a, w in zip(LEG_JOINT_ORDER, axes, want)
+                   if a != w]
+            add(CheckItem(f"{side} leg joints", "warn", f"{roles}: {'; '.join(bad)}",
+                          "robots/README.md, Conventions: pitch about +y, roll about +x, yaw "
+                          "about +z; a flipped axis flips the sign of that joint's postures"))
+
+    # ---- the other named joints ------------------------------------------------------
+    if has_spec:
+        for k in ("waist", "left_arm", "right_arm"):
+            names = _get(data, f"joints.{k}") or []
+            ids = [mujoco.mj_name2id(m, J, str(n)) for n in names]
+            absent = [n for n, i in zip(names, ids) if i < 0]
+            if absent:
+                add(CheckItem(f"joints.{k}", "fail", f"not in the MJCF: {absent}"))
+            all_named += [i for i in ids if i >= 0]
+    else:
+        all_named = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    bad = [m.joint(j).name for j in all_named if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE
+           or not m.jnt_limited[j]]
+    add(CheckItem("joint types and ranges", "fail" if bad else "pass",
+                  f"not a limited hinge: {bad}" if bad
+                  else f"{len(all_named)} {'named ' if has_spec else ''}joints are limited hinges",
+                  'hinges need range="lo hi" (rad)' if bad else ""))
+    waist = [mujoco.mj_name2id(m, J, str(n)) for n in (_get(data, "joints.waist") or [])]
+    tl = _get(data, "theta_lim")
+    if has_spec and isinstance(tl, (int, float)) and waist:
+        out = [m.joint(j).name for j in waist if j >= 0 and m.jnt_limited[j]
+               and not (m.jnt_range[j, 0] <= -tl and tl <= m.jnt_range[j, 1])]
+        add(CheckItem("theta_lim", "fail" if out else "pass",
+                      f"theta_lim = {tl} rad lies outside the range of {out}" if out
+                      else f"theta_lim = {tl} rad lies inside every waist range"))
+
+    # ---- actuators -------------------------------------------------------------------
+    servo, others = {}, []
+    for a in range(m.nu):
+        kind = _actuator_kind(m, a)
+        j = int(m.actuator_trnid[a, 0]) if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT \
+            else -1
+        if kind == "position" and j in all_named and j not in servo:
+            servo[j] = a
+        else:
+            others.append((a, kind, j))
+    lacking = [j for j in all_named if j not in servo]
+    if lacking:
+        kinds = {}
+        for a, kind, j in others:
+            if j in lacking:
+                kinds.setdefault(kind, []).append(m.joint(j).name)
+        det = "; ".join(f"{k}: {', '.join(v)}" for k, v in kinds.items())
+        bare = [m.joint(j).name for j in lacking if not any(jj == j for _, _, jj in others)]
+        if bare:
+            det += ("; " if det else "") + f"no actuator: {', '.join(bare)}"
+        add(CheckItem("position servos", "fail",
+                      f"{len(lacking)} of {len(all_named)} joints lack a <position> servo ({det})",
+                      "replace them (kp/kv are placeholders; the shipped robots' gains are in "
+                      "robots/README.md):\n" + position_snippet(m, lacking)))
+    else:
+        kp = [m.actuator_gainprm[a, 0] for a in servo.values()]
+        add(CheckItem("position servos", "pass", f"every {'named ' if has_spec else ''}joint "
+                      f"has one <position> servo (kp {min(kp):g}-{max(kp):g} Nm/rad)"))
+    extra = [m.actuator(a).name or str(a) for a, kind, j in others if not lacking or j not in lacking]
+    if extra:
+        add(CheckItem("other actuators", "fail", f"{extra} drive no named joint or are a "
+                      "second actuator of one (capjax drives every actuator from its joint "
+                      "targets)", "remove them"))
+    nolim = [m.joint(j).name for j, a in servo.items() if not m.actuator_ctrllimited[a]
+             or not np.allclose(m.actuator_ctrlrange[a], m.jnt_range[j], atol=1e-6)]
+    if servo and nolim:
+        add(CheckItem("servo ctrlrange", "warn", f"ctrlrange differs from the joint range: "
+                      f"{nolim}", 'inheritrange="1" on the <position> servos'))
+
+    # ---- contacts --------------------------------------------------------------------
+    pairs = {(int(m.pair_geom1[i]), int(m.pair_geom2[i])) for i in range(m.npair)}
+    robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
+
+    def collides(g1: int, g2: int) -> bool:
+        return _can_collide(m, g1, g2) or (g1, g2) in pairs or (g2, g1) in pairs
+
+    touching = [g for g in robot_geoms if floor >= 0 and collides(g, floor)]
+    fall_names = _get(data, "bodies.fall") or []
+    fall_ids = [mujoco.mj_name2id(m, B, str(n)) for n in fall_names]
+    absent = [n for n, i in zip(fall_names, fall_ids) if i < 0]
+    if absent:
+        add(CheckItem("bodies.fall", "fail", f"not in the MJCF: {absent}"))
+    site_key = {"left": "sites.sole_left", "right": "sites.sole_right"}
+    sole_sites = {}
+    for side in ("left", "right"):
+        foot = feet[side]
+        if foot < 0:
+            continue
+        fname = m.body(foot).name
+        gs = [g for g in touching if m.geom_bodyid[g] == foot]
+        site = named(S, site_key[side], "site") if has_spec else -1
+        sole_sites[side] = site
+        hint = "4 corner spheres:\n" + sole_snippet(m, fname)
+        if not gs:
+            add(CheckItem(f"{side} sole contacts", "fail", f"no geom of {fname!r} collides "
+                          "with the floor", hint))
+            continue
+        types = [mujoco.mjtGeom(int(m.geom_type[g])).name.removeprefix("mjGEOM_").lower()
+                 for g in gs]
+        spheres = [g for g in gs if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE]
+        if len(spheres) != 4 or len(gs) != 4:
+            add(CheckItem(f"{side} sole contacts", "warn", f"{fname!r} touches the floor "
+                          f"through {len(gs)} geoms ({', '.join(types)}); robots/README.md "
+                          "asks for 4 corner spheres (MJX's sphere-plane contact is the "
+                          "cheapest, and the contact polygon is then the sole rectangle)",
+                          hint))
+            continue
+        bottoms = np.array([d.geom_xpos[g, 2] - m.geom_size[g, 0] for g in gs])
+        status = "pass" if np.ptp(bottoms) < 1e-3 else "warn"
+        msg = (f"{fname!r}: 4 spheres (radius {m.geom_size[gs[0], 0]:g} m), bottoms "
+               + ("coplanar" if status == "pass" else
+                  f"{np.ptp(bottoms) * 1000:.1f} mm apart (want coplanar within 1 mm)"))
+        if site >= 0:
+            # sphere centres in the sole-site frame vs the spec's sole rectangle
+            rot = d.site_xmat[site].reshape(3, 3)
+            loc = np.array([rot.T @ (d.geom_xpos[g] - d.site_xpos[site]) for g in gs])
+            dz = float(bottoms.mean() - d.site_xpos[site, 2])
+            msg += f"; sole site {m.site(site).name!r} {dz * 1000:+.1f} mm from their bottoms"
+            if abs(dz) > 1e-3:
+                status = "warn"
+            sole = {k: _get(data, f"sole.{k}") for k in ("front", "back", "inner", "outer")}
+            if all(isinstance(v, (int, float)) for v in sole.values()):
+                sgn = 1.0 if side == "left" else -1.0
+                y_in, y_out = (-sole["inner"], sole["outer"])
+                got = (loc[:, 0].max(), -loc[:, 0].min(),
+                       -(sgn * loc[:, 1]).min(), (sgn * loc[:, 1]).max())
+                want = (sole["front"], sole["back"], -y_in, y_out)
+                msg += (f"; corners front/back/inner/outer {got[0]:.3f}/{got[1]:.3f}/"
+                        f"{got[2]:.3f}/{got[3]:.3f} m (spec [sole] {want[0]:g}/{want[1]:g}/"
+                        f"{want[2]:g}/{want[3]:g})")
+                if np.max(np.abs(np.subtract(got, want))) > 5e-3:
+                    status = "warn"
+                    msg += ": differ by more than 5 mm"
+            if int(m.site_bodyid[site]) != foot:
+                status = "warn"
+                msg += f"; the site is not on {fname!r}"
+        add(CheckItem(f"{side} sole contacts", status, msg,
+                      "" if status == "pass" else hint))
+    allowed = set(feet.values()) | set(fall_ids)
+    stray = [g for g in touching if int(m.geom_bodyid[g]) not in allowed]
+    if floor >= 0:
+        if stray:
+            desc = ", ".join(f"{m.geom(g).name or g} ({m.body(int(m.geom_bodyid[g])).name})"
+                             for g in stray[:12]) + (" ..." if len(stray) > 12 else "")
+            # without a spec the fall bodies are unknown: these are candidates for them
+            add(CheckItem("floor-touching geoms", "fail" if has_spec else "warn",
+                          f"{len(stray)} geoms outside the sole "
+                          + ("and fall bodies" if has_spec else "bodies") + f" can touch the "
+                          f"floor: {desc}",
+                          'set contype="0" conaffinity="0" on them (visual/mass geoms), or '
+                          "list their bodies in bodies.fall (massless primitives there: a "
+                          "floor contact is a fall)"))
+        else:
+            add(CheckItem("floor-touching geoms", "pass", "only sole"
+                          + (" and fall" if has_spec else "") + " bodies can touch the floor"))
+    meshes = [g for g in touching if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
+    if meshes:
+        add(CheckItem("mesh collisions", "warn", f"{len(meshes)} mesh geoms collide with the "
+                      "floor: MJX's convex-mesh path is far costlier than sphere/capsule-plane",
+                      "collide through primitives; keep meshes visual (contype=conaffinity=0)"))
+    if has_spec and not absent:
+        fall_g = [g for g in touching if int(m.geom_bodyid[g]) in fall_ids]
+        add(CheckItem("fall contacts", "pass" if fall_g else "warn",
+                      f"{len(fall_g)} geoms on bodies.fall can touch the floor" if fall_g else
+                      "no geom of bodies.fall can touch the floor: falls are detected by the "
+                      "COM height only", "" if fall_g else
+                      "add massless capsules/spheres (contype 0, conaffinity 1) on the pelvis, "
+                      "torso, head"))
+    selfc = [(g1, g2) for i, g1 in enumerate(robot_geoms) for g2 in robot_geoms[i + 1:]
+             if collides(g1, g2)]
+    if selfc:
+        ex = ", ".join(f"{m.geom(a).name or a}/{m.geom(b).name or b}" for a, b in selfc[:6])
+        add(CheckItem("self-collision", "fail", f"{len(selfc)} robot geom pairs can collide "
+                      f"({ex}{' ...' if len(selfc) > 6 else ''})",
+                      "robot geoms: contype=\"0\"; only the floor has contype=\"1\" "
+                      "conaffinity=\"0\""))
+    else:
+        add(CheckItem("self-collision", "pass", "no two robot geoms can collide"))
+
+    # ---- sites and sensors -----------------------------------------------------------
+    if has_spec:
+        for k in ("push", "imu"):
+            i = named(S, f"sites.{k}", "site")
+            if i >= 0:
+                add(CheckItem(f"sites.{k}", "pass", f"site {m.site(i).name!r} on body "
+                              f"{m.body(int(m.site_bodyid[i])).name!r}"))
+        imu = mujoco.mj_name2id(m, S, str(_get(data, "sites.imu")))
+        for role, typ in _SENSOR_TYPES.items():
+            i = named(mujoco.mjtObj.mjOBJ_SENSOR, f"sensors.{role}", "sensor")
+            if i < 0:
+                continue
+            okt = m.sensor_type[i] == typ
+            on = int(m.sensor_objid[i]) == imu and m.sensor_objtype[i] == mujoco.mjtObj.mjOBJ_SITE
+            add(CheckItem(f"sensors.{role}", "pass" if okt and on else ("fail" if not okt
+                                                                         else "warn"),
+                          f"sensor {m.sensor(i).name!r} is "
+                          + ("" if okt else "not ") + ("an " if role[0] == "a" else "a ") + role
+                          + (" on sites.imu" if on else " not on sites.imu")))
+    else:
+        sites = [m.site(i).name for i in range(m.nsite)]
+        add(CheckItem("sites", "fail" if not sites else "warn",
+                      f"named sites: {', '.join(sites) or 'none'}; capjax needs a sole site "
+                      "per foot (centre of the sole's bottom face), a push site on the torso "
+                      "and an IMU site on the pelvis",
+                      "sole sites: see the sole contacts item; <site name=\"imu\"/> in the pelvis, "
+                      "<site name=\"push_point\" pos=\"...\"/> in the torso"))
+        have = {r: [m.sensor(i).name for i in range(m.nsensor) if m.sensor_type[i] == t]
+                for r, t in _SENSOR_TYPES.items()}
+        miss = [r for r, v in have.items() if not v]
+        add(CheckItem("IMU sensors", "fail" if miss else "pass",
+                      (f"missing: {', '.join(miss)}; " if miss else "")
+                      + "; ".join(f"{r}: {', '.join(v)}" for r, v in have.items() if v),
+                      '<sensor><gyro name="imu_gyro" site="imu"/><accelerometer '
+                      'name="imu_acc" site="imu"/><framequat name="imu_quat" objtype="site" '
+                      'objname="imu"/></sensor>' if miss else ""))
+
+    # ---- postures and targets ----------------------------------------------------------
+    if has_spec:
+        jn = {m.joint(j).name: j for j in all_named}
+        for table, complete in (("nominal", True), ("fall", False)):
+            post = _get(data, table) or {}
+            bad = []
+            for n, v in post.items():
+                j = jn.get(n)
+                if j is None:
+                    bad.append(f"{n} is not a named joint")
+                elif not isinstance(v, (int, float)) or m.jnt_limited[j] and \
+                        not m.jnt_range[j, 0] <= v <= m.jnt_range[j, 1]:
+                    bad.append(f"{n} = {v} outside [{m.jnt_range[j, 0]:g}, "
+                               f"{m.jnt_range[j, 1]:g}]")
+            if complete:
+                bad += [f"{n} missing" for n in jn if n not in post]
+            add(CheckItem(f"[{table}] posture", "fail" if bad else "pass",
+                          "; ".join(bad[:8]) + (" ..." if len(bad) > 8 else "") if bad
+                          else f"{len(post)} joints, all in range"))
+    mass = float(m.body_mass.sum())
+    want = _get(data, "mass")
+    if has_spec and isinstance(want, (int, float)) and want > 0:
+        ok = abs(mass - want) <= 0.02 * want
+        add(CheckItem("mass", "pass" if ok else "fail",
+                      f"MJCF {mass:.2f} kg, spec {want:g} kg"
+                      + ("" if ok else " (differ by more than 2 %)"),
+                      "" if ok else "the controller's LIPM uses the spec's mass; make them agree"))
+    else:
+        add(CheckItem("mass", "pass", f"MJCF {mass:.2f} kg (spec mass = {mass:.1f})"))
+    return items
+
+
+def format_check(items: list[CheckItem]) -> str:
+    """The report of :func:`check_robot` as text, one line per item, hints indented."""
+    w = max(len(i.item) for i in items)
+    lines = []
+    for i in items:
+        lines.append(f"{i.status.upper():4}  {i.item:<{w}}  {i.detail}")
+        if i.hint and i.status != "pass":
+            lines += ["      " + " " * w + "  -> " + h if k == 0 else "      " + " " * w + "     " + h
+                      for k, h in enumerate(i.hint.splitlines())]
+    nf = sum(i.status == "fail" for i in items)
+    nw = sum(i.status == "warn" for i in items)
+    lines.append(f"{'FAIL' if nf else 'PASS'}: {nf} missing or wrong, {nw} warnings, "
+                 f"{len(items) - nf - nw} satisfied")
+    return "\n".join(lines)

@@ -533,6 +533,7 @@ def _parse_push(table: Mapping) -> dict[str, Any]:
 def read_spec(source: str | Path | Mapping[str, Any]) -> dict:
     """The raw table of a spec: a ``.toml``/``.yaml``/``.yml`` path (safe loaders only), a
     TOML string or a mapping. Raises :class:`ConfigError` for a missing or malformed file."""
+    p = None
     if isinstance(source, Mapping):
         raw = dict(source)
     else:
@@ -563,7 +564,12 @@ def read_spec(source: str | Path | Mapping[str, Any]) -> dict:
                 raise ConfigError(f"spec: not valid TOML ({e})") from e
     if not isinstance(raw, Mapping):
         raise ConfigError(f"a spec must be a table of {_fmt_allowed(_TOP_KEYS)}")
-    return _plain(raw)
+    raw = _plain(raw)
+    if p is not None and isinstance(raw.get("robot"), str):
+        from capjax.robots import is_robot_path
+        if is_robot_path(raw["robot"]):  # relative to the spec file, stored absolute
+            raw["robot"] = str((p.parent / Path(raw["robot"]).expanduser()).resolve())
+    return raw
 
 
 def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
@@ -586,14 +592,18 @@ def _plain(x):
 
 def _build_spec(raw: dict) -> SweepSpec:
     from capjax.plants.lipm import LipmConfig
-    from capjax.robots import available_robots
+    from capjax.errors import RobotModelError
+    from capjax.robots import available_robots, resolve_robot
 
     _check_keys("spec", raw, _TOP_KEYS)
     robot = raw.get("robot", "chidori")
-    robots = available_robots()
-    if robot not in robots:
-        raise ConfigError(f"unknown robot {robot!r}: available robots are "
-                          f"{_fmt_allowed(robots) or '(none)'}")
+    if not isinstance(robot, str):
+        raise ConfigError(f"robot = {robot!r} must be a robot name ({_fmt_allowed(available_robots())}"
+                          f") or a path to a robot directory or its spec.toml")
+    try:
+        resolve_robot(robot)  # a name on the search path, or a path (made absolute on reading)
+    except RobotModelError as e:
+        raise ConfigError(f"robot: {e}") from None
     plant = raw.get("plant", "lipm")
     if plant not in _PLANTS:
         raise ConfigError(f"unknown plant {plant!r}: allowed plants are 'lipm' (reduced-"
