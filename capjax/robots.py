@@ -47,12 +47,17 @@ __all__ = [
     "Robot",
     "SoleGeometry",
     "SolverSettings",
+    "CheckItem",
     "available_robots",
+    "check_robot",
+    "format_check",
     "load_robot",
     "mjx_model",
     "resolve_robot",
     "robot_search_path",
+    "spec_robot",
 ]
+
 
 def _packaged_robots_dir() -> Path:
     here = Path(__file__).resolve().parent
@@ -374,6 +379,17 @@ def resolve_robot(name_or_path: str | Path, base_dir: str | Path | None = None) 
             f"lists what the MJCF has and lacks)")
     raise RobotModelError(f"robot path {s!r}: {p} does not exist"
                           + (f" (relative paths are taken from {base_dir})" if base_dir else ""))
+
+
+def spec_robot(robot: str, spec_dir: str | Path) -> str:
+    """A sweep spec file's ``robot`` as capjax stores it: a name found on
+    :func:`robot_search_path` stays a name; a path, or a robot directory beside the spec
+    file, becomes an absolute path (relative ones are taken from ``spec_dir``)."""
+    if not is_robot_path(robot):
+        if any((d / robot / "spec.toml").is_file() for d in robot_search_path()) \
+                or not (Path(spec_dir) / robot).is_dir():
+            return robot
+    return str((Path(spec_dir) / Path(robot).expanduser()).resolve())
 
 
 def _resolve_spec_path(name_or_path: str | Path) -> Path:
@@ -1088,11 +1104,14 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         want = [f"+{a}" for a in _LEG_AXES]
         roles = ", ".join(f"{r}={m.joint(j).name}({a})" for r, j, a in
                           zip(LEG_JOINT_ORDER, order, axes))
-        if axes == want:
+        bad = [f"{r} is {a}, expected {w}" for r, a, w in zip(LEG_JOINT_ORDER, axes, want)
+               if a != w]
+        if order != [j for j in chain if j in order]:
+            bad.append("the list is not in the chain's order from the root to the foot ("
+                       + ", ".join(m.joint(j).name for j in chain) + ")")
+        if not bad:
             add(CheckItem(f"{side} leg joints", "pass", roles))
         else:
-            bad = [f"{r} is {a}, expected {w}" for r, a, w in zip(LEG_JOINT_ORDER, axes, want)
-                   if a != w]
             add(CheckItem(f"{side} leg joints", "warn", f"{roles}: {'; '.join(bad)}",
                           "robots/README.md, Conventions: pitch about +y, roll about +x, yaw "
                           "about +z; a flipped axis flips the sign of that joint's postures"))

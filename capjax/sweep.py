@@ -566,9 +566,8 @@ def read_spec(source: str | Path | Mapping[str, Any]) -> dict:
         raise ConfigError(f"a spec must be a table of {_fmt_allowed(_TOP_KEYS)}")
     raw = _plain(raw)
     if p is not None and isinstance(raw.get("robot"), str):
-        from capjax.robots import is_robot_path
-        if is_robot_path(raw["robot"]):  # relative to the spec file, stored absolute
-            raw["robot"] = str((p.parent / Path(raw["robot"]).expanduser()).resolve())
+        from capjax.robots import spec_robot  # a robot path: from the spec file's directory
+        raw["robot"] = spec_robot(raw["robot"], p.resolve().parent)
     return raw
 
 
