@@ -864,7 +864,8 @@ def position_snippet(m: mujoco.MjModel, joints: list[int], kp: float = 1000.0) -
         fr = ""
         for a in range(m.nu):
             if m.actuator_trnid[a, 0] == j and m.actuator_forcelimited[a]:
-                fr = f' forcerange="{m.actuator_forcerange[a, 0]:g} {m.actuator_forcerange[a, 1]:g}"'
+                lo, hi = m.actuator_forcerange[a]
+                fr = f' forcerange="{lo:g} {hi:g}"'
             elif m.actuator_trnid[a, 0] == j and m.actuator_ctrllimited[a] and \
                     m.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_NONE:
                 g = m.actuator_gainprm[a, 0] or 1.0  # a motor's ctrlrange x gear is its torque
@@ -1170,7 +1171,7 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         kp = [m.actuator_gainprm[a, 0] for a in servo.values()]
         add(CheckItem("position servos", "pass", f"every {'named ' if has_spec else ''}joint "
                       f"has one <position> servo (kp {min(kp):g}-{max(kp):g} Nm/rad)"))
-    extra = [m.actuator(a).name or str(a) for a, kind, j in others if not lacking or j not in lacking]
+    extra = [m.actuator(a).name or str(a) for a, _, j in others if j not in lacking]
     if extra:
         add(CheckItem("other actuators", "fail", f"{extra} drive no named joint or are a "
                       "second actuator of one (capjax drives every actuator from its joint "
@@ -1367,7 +1368,8 @@ def format_check(items: list[CheckItem]) -> str:
     for i in items:
         lines.append(f"{i.status.upper():4}  {i.item:<{w}}  {i.detail}")
         if i.hint and i.status != "pass":
-            lines += ["      " + " " * w + "  -> " + h if k == 0 else "      " + " " * w + "     " + h
+            pad = " " * (w + 6)
+            lines += [pad + ("  -> " if k == 0 else "     ") + h
                       for k, h in enumerate(i.hint.splitlines())]
     nf = sum(i.status == "fail" for i in items)
     nw = sum(i.status == "warn" for i in items)

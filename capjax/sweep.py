@@ -3,7 +3,8 @@
 A sweep is described by a :class:`SweepSpec` (TOML or YAML; see ``studies/README.md``)::
 
     name = "forward"
-    robot = "chidori"          # any of robots.available_robots()
+    robot = "chidori"          # any of robots.available_robots(), or a robot directory's
+                               # path (relative: from the spec file's directory)
     plant = "lipm"             # or "mjx" (full body; see below)
     seed = 0                   # for random axes
 
@@ -597,8 +598,9 @@ def _build_spec(raw: dict) -> SweepSpec:
     _check_keys("spec", raw, _TOP_KEYS)
     robot = raw.get("robot", "chidori")
     if not isinstance(robot, str):
-        raise ConfigError(f"robot = {robot!r} must be a robot name ({_fmt_allowed(available_robots())}"
-                          f") or a path to a robot directory or its spec.toml")
+        raise ConfigError(f"robot = {robot!r} must be a robot name "
+                          f"({_fmt_allowed(available_robots())}) or a path to a robot "
+                          f"directory or its spec.toml")
     try:
         resolve_robot(robot)  # a name on the search path, or a path (made absolute on reading)
     except RobotModelError as e:

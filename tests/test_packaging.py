@@ -110,8 +110,9 @@ def _venv(tmp: Path, whl: Path) -> Path:
     # --system-site-packages reaches the base interpreter's packages; when the tests run in
     # a venv themselves, jax & co. live in that venv's site-packages: add them (a plain
     # path line, so the checkout's editable-install hook there is not run).
-    site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                          capture_output=True, text=True, check=True).stdout.strip()
+    site = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()"
+                           "['purelib'])"], capture_output=True, text=True, check=True)
+    site = site.stdout.strip()
     here = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
     (Path(site) / "_running_env.pth").write_text("\n".join(sorted(here)) + "\n")
     res = subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "--ignore-installed",

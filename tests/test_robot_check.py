@@ -42,7 +42,8 @@ def _check(capsys, path) -> tuple[int, str]:
 
 
 def _line(out: str, item: str) -> str:
-    (line,) = [ln for ln in out.splitlines() if re.match(rf"(PASS|FAIL|WARN)\s+{re.escape(item)}\s", ln)]
+    pat = rf"(PASS|FAIL|WARN)\s+{re.escape(item)}\s"
+    (line,) = [ln for ln in out.splitlines() if re.match(pat, ln)]
     return line
 
 
@@ -143,11 +144,13 @@ def test_check_names_what_a_broken_copy_lacks(tmp_path, capsys):
     spec = d / "spec.toml"
     t = spec.read_text().replace('push = "push_point"', "").replace("mass = 67.0", "mass = 80.0")
     t = t.replace("l_knee = 0.55", "l_knee = 3.0")
-    t = t.replace('"l_knee", "l_ankle_pitch", "l_ankle_roll"]', '"l_ankle_pitch", "l_knee", "l_ankle_roll"]')
+    t = t.replace('"l_knee", "l_ankle_pitch", "l_ankle_roll"]',
+                  '"l_ankle_pitch", "l_knee", "l_ankle_roll"]')
     spec.write_text(t)
     rc, out = _check(capsys, d)
     assert rc == 1, out
-    assert "sites.push" in _line(out, "spec.toml fields") and "FAIL" in _line(out, "spec.toml fields")
+    ln = _line(out, "spec.toml fields")
+    assert ln.startswith("FAIL") and "sites.push" in ln
     ln = _line(out, "position servos")
     assert ln.startswith("FAIL") and "motor (torque): l_knee" in ln
     assert '<position name="l_knee" joint="l_knee"' in out  # the replacement, as a hint
@@ -194,7 +197,8 @@ LEG = """
          <geom type="capsule" fromto="0 0 0 0 0 -0.35" size="0.04" mass="4"/>
          <body name="{s}_shin" pos="0 0 -0.35"><joint name="{s}_knee" axis="0 1 0" range="0 2.5"/>
           <geom type="capsule" fromto="0 0 0 0 0 -0.35" size="0.035" mass="3"/>
-          <body name="{s}_ankle" pos="0 0 -0.35"><joint name="{s}_ankle_pitch" axis="0 1 0" range="-1 1"/>
+          <body name="{s}_ankle" pos="0 0 -0.35">
+           <joint name="{s}_ankle_pitch" axis="0 1 0" range="-1 1"/>
            <geom type="sphere" size="0.02" mass="0.5"/>
            <body name="{s}_foot_link"><joint name="{s}_ankle_roll" axis="1 0 0" range="-0.5 0.5"/>
             <geom type="mesh" mesh="foot" pos="0 0 -0.05" mass="1"/>
