@@ -803,11 +803,12 @@ def _get(data: dict, key: str) -> Any:
 
 
 def _axis_name(v: np.ndarray) -> str:
-    """'+y', '-x', ... for a unit vector within 10 degrees of a world axis, else the vector."""
-    i = int(np.argmax(np.abs(v)))
-    if abs(v[i]) < np.cos(np.deg2rad(10.0)):
+    """'+y', '-x', ... for a unit vector near a world axis (:func:`_axis_dir`), else the
+    vector."""
+    ad = _axis_dir(v)
+    if ad is None:
         return "(" + ", ".join(f"{x:.2f}" for x in v) + ")"
-    return ("+" if v[i] > 0 else "-") + "xyz"[i]
+    return ("+" if ad[1] > 0 else "-") + ad[0]
 
 
 def _body_geoms_box(m: mujoco.MjModel, b: int) -> tuple[np.ndarray, np.ndarray] | None:
@@ -828,6 +829,29 @@ def _body_geoms_box(m: mujoco.MjModel, b: int) -> tuple[np.ndarray, np.ndarray] 
         return None
     pts = np.array(pts)
     return pts.min(axis=0), pts.max(axis=0)
+
+
+def _axis_dir(v: np.ndarray, tol_deg: float = 20.0) -> tuple[str, int] | None:
+    """('x'|'y'|'z', +1|-1) of a unit vector within ``tol_deg`` of a world axis, else None
+    (a 10-degree tilted hip roll axis, as on some commercial robots, still counts)."""
+    i = int(np.argmax(np.abs(v)))
+    if abs(v[i]) < np.cos(np.deg2rad(tol_deg)):
+        return None
+    return "xyz"[i], (1 if v[i] > 0 else -1)
+
+
+def _leg_roles(m: mujoco.MjModel, d: mujoco.MjData, chain: list[int]) -> list[int] | None:
+    """The chain's 6 hinges in LEG_JOINT_ORDER, told apart by their axes (hip: one each
+    about z, x, y in any order; then knee y, ankle pitch y, ankle roll x), or None."""
+    if len(chain) != 6 or any(m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE for j in chain):
+        return None
+    dirs = [_axis_dir(d.xaxis[j]) for j in chain]
+    if any(x is None for x in dirs):
+        return None
+    hip = {dirs[k][0]: chain[k] for k in range(3)}
+    if set(hip) != {"x", "y", "z"} or [x[0] for x in dirs[3:]] != ["y", "y", "x"]:
+        return None
+    return [hip["z"], hip["x"], hip["y"], *chain[3:]]
 
 
 def sole_snippet(m: mujoco.MjModel, foot: str, radius: float = 0.01) -> str:
@@ -1078,28 +1102,33 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
                           f"hang below the root body {m.body(root_b).name!r}"))
             continue
         desc = " ".join(f"{m.joint(j).name}({_axis_name(d.xaxis[j])})" for j in chain)
+        by_axes = _leg_roles(m, d, chain)
+        suggest = ("" if by_axes is None else f"joints.{side}_leg = ["
+                   + ", ".join(f'"{m.joint(j).name}"' for j in by_axes) + "]")
+        item = f"{side} leg joints"
         names = _get(data, f"joints.{side}_leg") if has_spec else None
-        hinges = [j for j in chain if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
         if has_spec and isinstance(names, list):
             ids = [mujoco.mj_name2id(m, J, str(n)) for n in names]
             absent = [n for n, i in zip(names, ids) if i < 0]
             if len(names) != 6 or absent or sorted(ids) != sorted(chain):
-                add(CheckItem(f"joints.{side}_leg", "fail",
-                              f"lists {names}" + (f"; not in the MJCF: {absent}" if absent else "")
+                add(CheckItem(item, "fail",
+                              f"joints.{side}_leg lists {names}"
+                              + (f"; not in the MJCF: {absent}" if absent else "")
                               + f"; the chain {m.body(root_b).name} -> {m.body(foot).name} "
                               f"is: {desc}",
-                              f"list the 6 hinge joints of the chain in the order "
+                              suggest or f"list the 6 hinge joints of the chain in the order "
                               f"{', '.join(LEG_JOINT_ORDER)}"))
                 continue
             order = ids
+        elif by_axes is None:
+            add(CheckItem(item, "fail",
+                          f"the chain {m.body(root_b).name} -> {m.body(foot).name} has "
+                          f"{len(chain)} joints ({desc}); capjax needs 6 hinges: 3 at the hip "
+                          "(yaw, roll, pitch about z, x, y), knee and ankle pitch (y), ankle "
+                          "roll (x)"))
+            continue
         else:
-            if len(hinges) != 6 or len(hinges) != len(chain):
-                add(CheckItem(f"{side} leg joints", "fail",
-                              f"the chain {m.body(root_b).name} -> {m.body(foot).name} has "
-                              f"{len(chain)} joints ({desc}); capjax needs 6 hinges "
-                              f"({', '.join(LEG_JOINT_ORDER)})"))
-                continue
-            order = hinges
+            order = by_axes
         all_named += order
         axes = [_axis_name(d.xaxis[j]) for j in order]
         want = [f"+{a}" for a in _LEG_AXES]
@@ -1107,15 +1136,21 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
                           zip(LEG_JOINT_ORDER, order, axes))
         bad = [f"{r} is {a}, expected {w}" for r, a, w in zip(LEG_JOINT_ORDER, axes, want)
                if a != w]
+        hint = ""
+        if bad:
+            hint = ("robots/README.md, Conventions: pitch about +y, roll about +x, yaw about "
+                    "+z; a flipped axis flips the sign of that joint's postures"
+                    + (f"; by their axes: {suggest}" if suggest and by_axes != order else ""))
         if order != [j for j in chain if j in order]:
-            bad.append("the list is not in the chain's order from the root to the foot ("
-                       + ", ".join(m.joint(j).name for j in chain) + ")")
+            bad.append("the kinematic order from the pelvis is "
+                       + ", ".join(m.joint(j).name for j in chain) + " (capjax's models: hip "
+                       "yaw, roll, pitch; load_robot accepts another hip order, the "
+                       "whole-body IK being numeric)")
         if not bad:
-            add(CheckItem(f"{side} leg joints", "pass", roles))
+            add(CheckItem(item, "pass", roles))
         else:
-            add(CheckItem(f"{side} leg joints", "warn", f"{roles}: {'; '.join(bad)}",
-                          "robots/README.md, Conventions: pitch about +y, roll about +x, yaw "
-                          "about +z; a flipped axis flips the sign of that joint's postures"))
+            add(CheckItem(item, "warn", f"{roles}: {'; '.join(bad)}",
+                          hint or (suggest if not has_spec else "")))
 
     # ---- the other named joints ------------------------------------------------------
     if has_spec:
@@ -1255,7 +1290,8 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
     stray = [g for g in touching if int(m.geom_bodyid[g]) not in allowed]
     if floor >= 0:
         if stray:
-            desc = ", ".join(f"{m.geom(g).name or g} ({m.body(int(m.geom_bodyid[g])).name})"
+            desc = ", ".join(f"{m.geom(g).name or '#' + str(g)} "
+                             f"({m.body(int(m.geom_bodyid[g])).name})"
                              for g in stray[:12]) + (" ..." if len(stray) > 12 else "")
             # without a spec the fall bodies are unknown: these are candidates for them
             add(CheckItem("floor-touching geoms", "fail" if has_spec else "warn",

@@ -167,7 +167,7 @@ def test_check_names_what_a_broken_copy_lacks(tmp_path, capsys):
     ln = _line(out, "left leg joints")  # knee and ankle pitch swapped in the list
     assert ln.startswith("WARN") and "knee=l_ankle_pitch" in ln
     assert _line(out, "right leg joints").startswith("PASS")
-    assert "load_robot" not in out  # not tried while something fails
+    assert not re.search(r"^\w+\s+load_robot", out, re.M)  # not tried while something fails
     assert out.strip().splitlines()[-1].startswith("FAIL: ")
 
 
@@ -236,6 +236,15 @@ def test_check_guides_a_menagerie_style_model(tmp_path, capsys):
     assert 'pos="0.0100 0.0000 -0.0800"' in hint  # the sole site: bottom face centre
     assert _line(out, "IMU sensors").startswith("FAIL")
     assert _line(out, "floor").startswith("PASS")
+    # a hip in the order pitch, roll, yaw from the pelvis (as some commercial robots): the
+    # roles are told apart by the axes, the order warned about, the spec's list suggested
+    swapped = xml.replace('_hip_yaw" axis="0 0 1"', '_hip_yaw" axis="0 1 0"').replace(
+        '_hip_pitch" axis="0 1 0"', '_hip_pitch" axis="0 0 1"')
+    f.write_text(swapped)
+    rc, out = _check(capsys, f)
+    ln = _line(out, "left leg joints")
+    assert ln.startswith("WARN") and "hip_yaw=l_hip_pitch(+z)" in ln and "kinematic order" in ln
+    assert 'joints.left_leg = ["l_hip_pitch", "l_hip_roll", "l_hip_yaw", "l_knee"' in out
 
 
 def test_readme_servo_gains_are_the_models(capsys):
