@@ -217,6 +217,22 @@ def build_parser() -> argparse.ArgumentParser:
                          "feet found as the lowest bodies on each side).")
     rp.add_argument("path", metavar="PATH", help="robot name, directory, spec.toml or MJCF")
     rsub.add_parser("list", help="the robots found by name, with their spec paths")
+    rp = rsub.add_parser("convert", help="draft a capjax robot (MJCF + spec.toml) from a "
+                         "mujoco_menagerie-style MJCF", description=(
+                             "Write OUT/<name>.xml and OUT/spec.toml converted from MJCF: "
+                             "geoms stop colliding, 4 sole spheres and a sole site per foot "
+                             "(from the foot geoms' bounding box), fall spheres on the root "
+                             "and torso, <position> servos on every hinge instead of the "
+                             "actuators, an IMU site and sensors, a floor if missing; then "
+                             "check the result. A first draft: review gains and postures "
+                             "(robots/README.md)."))
+    rp.add_argument("mjcf", type=Path, metavar="MJCF")
+    rp.add_argument("--out", type=Path, required=True, metavar="DIR",
+                    help="robot directory to write (its name is the robot's, unless --name)")
+    rp.add_argument("--name", default=None, help="robot name (default: the name of --out)")
+    rp.add_argument("--kp-per-kg", type=float, default=None, metavar="KP",
+                    help="servo stiffness of the main leg joints per kg of robot mass "
+                         "(Nm/rad/kg; default 150, as the shipped robots)")
 
     p = sub.add_parser("bench", help="steps per second on this device: bare MJX, closed "
                        "loop, C MuJoCo, LIPM, a timed sweep",
@@ -534,6 +550,13 @@ def cmd_robot(args) -> int:
         for n in robots.available_robots():
             print(f"  {n}: {robots.resolve_robot(n)}")
         return 0
+    if args.robot_command == "convert":
+        kw = {} if args.kp_per_kg is None else {"kp_per_kg": args.kp_per_kg}
+        spec = robots.convert_robot(args.mjcf, args.out, name=args.name, **kw)
+        import tomllib
+        print(f"wrote {spec.parent / tomllib.loads(spec.read_text())['mjcf']} and "
+              f"{spec}; the check of the result:")
+        args.path = spec.parent
     items = robots.check_robot(args.path)
     print(robots.format_check(items))
     return 0 if all(i.ok for i in items) else 1

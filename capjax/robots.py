@@ -1412,3 +1412,288 @@ def format_check(items: list[CheckItem]) -> str:
     lines.append(f"{'FAIL' if nf else 'PASS'}: {nf} missing or wrong, {nw} warnings, "
                  f"{len(items) - nf - nw} satisfied")
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# Converting a model (a first draft for the user to refine)
+# --------------------------------------------------------------------------------------
+#: Servo stiffness per kg of robot mass (Nm/rad/kg) of the shipped robots' main joints
+#: (chidori 10000 at 67 kg, jaxon 20000 at 127 kg), and each role's share of it.
+KP_PER_KG = 150.0
+_KP_SHARE = {"hip_yaw": 0.3, "hip_roll": 1.0, "hip_pitch": 1.0, "knee": 1.0,
+             "ankle_pitch": 0.8, "ankle_roll": 0.8, "waist": 1.0, "other": 0.25}
+
+
+def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = None,
+                  kp_per_kg: float = KP_PER_KG) -> Path:
+    """Write a capjax robot directory (MJCF + spec.toml) converted from ``mjcf``.
+
+    A first draft to check and refine (robots/README.md, 'Bringing your own robot'),
+    made for a mujoco_menagerie-style humanoid: every robot geom stops colliding (meshes
+    stay as visuals); a floor plane is added if there is none; each foot (the lowest body
+    on either side of the root) gets 4 sole spheres at the corners of its geoms' bounding
+    box and a sole site; massless fall spheres go on the root and on the torso; every
+    actuator is replaced by a ``<position>`` servo on every hinge (kp = ``kp_per_kg`` x
+    mass x the role's share, kv = kp / 50, the force limit of the joint's old motor or its
+    ``actuatorfrcrange``; joints without armature get 0.05 kg m^2); an IMU site and
+    sensors go on the root. The spec names all this, sorts the hinges into legs (by
+    their axes), waist (between root and torso) and arms (the rest, by side), and takes
+    mass, height, COM height and the sole from the converted model. Returns the spec path.
+
+    Raises:
+        RobotModelError: the model has no free joint, or a leg is not 6 hinges of the
+            kinds capjax needs.
+    """
+    src = Path(mjcf).resolve()
+    out = Path(out_dir).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    name = name or out.name
+    try:
+        m = mujoco.MjModel.from_xml_path(str(src))
+        sp = mujoco.MjSpec.from_file(str(src))
+    except ValueError as e:
+        raise RobotModelError(f"{src}: MuJoCo could not compile it: {e}") from e
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
+    if not free:
+        raise RobotModelError(f"{src}: no free joint (the robot must float)")
+    root_j = free[0]
+    root_b = int(m.jnt_bodyid[root_j])
+
+    # ---- analysis on the compiled model --------------------------------------------------
+    def lowest(side: int) -> int:
+        best, zb = -1, np.inf
+        for g in range(m.ngeom):
+            b = int(m.geom_bodyid[g])
+            if b == 0 or (d.xpos[b, 1] - d.xpos[root_b, 1]) * side <= 0:
+                continue
+            r = d.geom_xmat[g].reshape(3, 3)[2]
+            z = d.geom_xpos[g, 2] + r @ m.geom_aabb[g, :3] - np.abs(r) @ m.geom_aabb[g, 3:]
+            if z < zb:
+                best, zb = b, z
+        if best < 0:
+            raise RobotModelError(f"{src}: no body on the {'left' if side > 0 else 'right'}")
+        return best
+
+    def chain_of(b: int) -> list[int]:
+        ch = []
+        while b not in (0, root_b):
+            ch += [j for j in range(m.njnt) if m.jnt_bodyid[j] == b][::-1]
+            b = int(m.body_parentid[b])
+        return ch[::-1]
+
+    feet = {"left": lowest(1), "right": lowest(-1)}
+    legs = {}
+    for side, f in feet.items():
+        roles = _leg_roles(m, d, chain_of(f))
+        if roles is None:
+            raise RobotModelError(
+                f"{src}: the {side} leg ({m.body(root_b).name} -> {m.body(f).name}) is not "
+                f"6 hinges (hip yaw/roll/pitch, knee, ankle pitch, ankle roll); `capjax "
+                f"robot check {src}` shows its joints")
+        legs[side] = roles
+    leg_joints = {j for v in legs.values() for j in v}
+    leg_bodies = {int(m.jnt_bodyid[j]) for j in leg_joints} | set(feet.values())
+    # torso: the heaviest subtree hanging off the root outside the legs
+    kids = [b for b in range(1, m.nbody) if int(m.body_parentid[b]) == root_b
+            and b not in leg_bodies]
+    sub = np.zeros(m.nbody)
+    for b in range(m.nbody - 1, 0, -1):
+        sub[b] += m.body_mass[b]
+        sub[int(m.body_parentid[b])] += sub[b]
+    torso = root_b
+    if kids:
+        top = max(kids, key=lambda b: sub[b])
+        torso = top  # descend through light waist links to the body carrying the mass
+        while True:
+            ch = [b for b in range(1, m.nbody) if int(m.body_parentid[b]) == torso]
+            if not ch:
+                break
+            heavy = max(ch, key=lambda b: sub[b])
+            if m.body_mass[torso] >= 0.5 * sub[torso] or sub[heavy] < 0.5 * sub[torso]:
+                break
+            torso = heavy
+    waist = [j for j in chain_of(torso) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE] \
+        if torso != root_b else []
+    hinges = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE]
+    rest = [j for j in hinges if j not in leg_joints and j not in waist]
+    arms = {"left": [j for j in rest if d.xanchor[j, 1] - d.xpos[root_b, 1] > 0.01],
+            "right": [j for j in rest if d.xanchor[j, 1] - d.xpos[root_b, 1] < -0.01]}
+    waist += [j for j in rest if j not in arms["left"] and j not in arms["right"]]
+    mass = float(m.body_mass.sum())
+
+    def force_limit(j: int) -> float:
+        lim = 0.0
+        for a in range(m.nu):
+            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j:
+                if m.actuator_forcelimited[a]:
+                    lim = max(lim, float(np.abs(m.actuator_forcerange[a]).max()))
+                elif m.actuator_ctrllimited[a]:
+                    g = m.actuator_gainprm[a, 0] or 1.0
+                    lim = max(lim, float(np.abs(m.actuator_ctrlrange[a] * g
+                                                * m.actuator_gear[a, 0]).max()))
+        if m.jnt_actfrclimited[j]:
+            lim = lim or float(np.abs(m.jnt_actfrcrange[j]).max())
+        return lim or 2.0 * mass * 9.81 * 0.2  # nothing given: twice the body weight x 0.2 m
+
+    def role(j: int) -> str:
+        for v in legs.values():
+            if j in v:
+                return LEG_JOINT_ORDER[v.index(j)]
+        return "waist" if j in waist else "other"
+
+    # ---- edits on the spec -------------------------------------------------------------------
+    for attr in ("meshdir", "texturedir"):  # the converted file lives elsewhere
+        v = getattr(sp, attr)
+        setattr(sp, attr, str((src.parent / v).resolve()) if v else str(src.parent))
+    root_name = m.joint(root_j).name
+    if not root_name:  # the spec must name it
+        root_name = "root"
+        (fj,) = [j for j in sp.joints if j.type == mujoco.mjtJoint.mjJNT_FREE and not j.name][:1]
+        fj.name = root_name
+    world_planes = [g for g in sp.worldbody.geoms if g.type == mujoco.mjtGeom.mjGEOM_PLANE]
+    for g in sp.geoms:
+        if g.parent.name != sp.worldbody.name:
+            g.contype, g.conaffinity = 0, 0
+    if world_planes:
+        floor = world_planes[0]
+        if not floor.name:
+            floor.name = "floor"
+    else:
+        floor = sp.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                                      size=[0, 0, 0.05])
+    floor.contype, floor.conaffinity = 1, 0
+    body = {b.name: b for b in sp.bodies}
+    r = 0.01
+    sole_sites = {}
+    for side, f in feet.items():
+        lo, hi = _body_geoms_box(m, f)
+        fb = body[m.body(f).name]
+        for tag, x, y in (("fl", hi[0], hi[1]), ("fr", hi[0], lo[1]), ("bl", lo[0], hi[1]),
+                          ("br", lo[0], lo[1])):
+            fb.add_geom(name=f"{side[0]}_sole_{tag}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                        size=[r, 0, 0], pos=[x, y, lo[2] + r], contype=0, conaffinity=1,
+                        condim=3, density=0.0, group=3)
+        sole_sites[side] = f"{side[0]}_sole"
+        fb.add_site(name=sole_sites[side], pos=[(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]],
+                    size=[0.01, 0, 0])
+    fall = [m.body(root_b).name] + ([m.body(torso).name] if torso != root_b else [])
+    for bname in fall:
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, bname)
+        box = _body_geoms_box(m, b)
+        c = np.zeros(3) if box is None else (box[0] + box[1]) / 2
+        rad = 0.05 if box is None else float(max(0.03, 0.5 * np.min(box[1] - box[0])))
+        body[bname].add_geom(name=f"{bname}_fall", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                             size=[rad, 0, 0], pos=list(c), contype=0, conaffinity=1,
+                             density=0.0, group=3)
+    for a in list(sp.actuators):
+        sp.delete(a)
+    named = [*legs["left"], *legs["right"], *waist, *arms["left"], *arms["right"]]
+    jspec = {j.name: j for j in sp.joints}
+    for j in named:
+        jn = m.joint(j).name
+        kp = kp_per_kg * mass * _KP_SHARE[role(j)]
+        fl = force_limit(j)
+        a = sp.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.set_to_position(kp=kp, kv=kp / 50.0)
+        a.inheritrange = 1.0
+        a.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        a.forcerange = [-fl, fl]
+        if m.dof_armature[m.jnt_dofadr[j]] <= 0.0:
+            jspec[jn].armature = 0.05
+    rb = body[m.body(root_b).name]
+    rb.add_site(name="imu", pos=[0, 0, 0], size=[0.01, 0, 0])
+    tb = body[m.body(torso).name]
+    tb.add_site(name="push_point", pos=list(m.body_ipos[torso]), size=[0.015, 0, 0])
+    S = mujoco.mjtSensor
+    for sname, typ in (("imu_gyro", S.mjSENS_GYRO), ("imu_acc", S.mjSENS_ACCELEROMETER),
+                       ("imu_quat", S.mjSENS_FRAMEQUAT)):
+        sp.add_sensor(name=sname, type=typ, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
+    sp.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    try:
+        m2 = sp.compile()
+    except ValueError as e:
+        raise RobotModelError(f"{src}: the converted model does not compile: {e}") from e
+    xml_path = out / f"{name}.xml"
+    xml_path.write_text(sp.to_xml())
+
+    # ---- spec.toml from the converted model --------------------------------------------------
+    d2 = mujoco.MjData(m2)
+    mujoco.mj_kinematics(m2, d2)
+    sid = [mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_SITE, sole_sites[s]) for s in feet]
+    lo, hi = _body_geoms_box(m, feet["left"])
+    half_l, half_w = (hi[0] - lo[0]) / 2, (hi[1] - lo[1]) / 2
+    ankle = legs["left"][5]
+    rel = d2.site_xmat[sid[0]].reshape(3, 3).T @ (d2.xanchor[ankle] - d2.site_xpos[sid[0]])
+
+    def posture() -> dict[str, float]:
+        post = {}
+        for j in named:
+            v = {"hip_pitch": -0.25, "knee": 0.5, "ankle_pitch": -0.25}.get(role(j), 0.0)
+            lo_, hi_ = m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf)
+            post[m.joint(j).name] = float(np.clip(v, lo_, hi_))
+        return post
+
+    wr = [m.jnt_range[j] for j in waist if m.jnt_limited[j]]
+    theta = 0.3 if not wr else float(min(0.3, 0.8 * min(min(-a, b) for a, b in wr)))
+    q = lambda names: "[" + ", ".join(f'"{m.joint(j).name}"' for j in names) + "]"  # noqa: E731
+    nominal = posture()
+    text = f'''# Converted by capjax.robots.convert_robot from {src}: a first draft.
+# Check it with `capjax robot check {out}`, then review the servo gains, the nominal
+# posture and the fall bodies (robots/README.md, 'Bringing your own robot').
+name = "{name}"
+mjcf = "{xml_path.name}"
+description = "converted from {src.name}"
+mass = {mass:.3f}          # kg, the MJCF's total
+height = 1.0             # m, replaced below by the model's value
+com_height = 0.5         # m, replaced below by the model's value
+foot_width = {abs(d2.site_xpos[sid[0], 1] - d2.site_xpos[sid[1], 1]):.4f}
+theta_lim = {max(theta, 0.01):.3f}       # rad, inside every waist range
+
+[bodies]
+root = "{m.body(root_b).name}"
+torso = "{m.body(torso).name}"
+sole_left = "{m.body(feet['left']).name}"
+sole_right = "{m.body(feet['right']).name}"
+floor_geom = "{floor.name}"
+fall = [{", ".join(f'"{b}"' for b in fall)}]
+
+[joints]
+root = "{root_name}"
+left_leg = {q(legs["left"])}
+right_leg = {q(legs["right"])}
+waist = {q(waist)}
+left_arm = {q(arms["left"])}
+right_arm = {q(arms["right"])}
+
+[sites]
+sole_left = "{sole_sites['left']}"
+sole_right = "{sole_sites['right']}"
+push = "push_point"
+imu = "imu"
+
+[sensors]
+gyro = "imu_gyro"
+accelerometer = "imu_acc"
+framequat = "imu_quat"
+
+[sole]
+front = {half_l:.4f}
+back = {half_l:.4f}
+inner = {half_w:.4f}
+outer = {half_w:.4f}
+ankle_x = {rel[0]:.4f}
+ankle_height = {rel[2]:.4f}
+
+[nominal]  # rad: knees bent, hip and ankle pitch half of it (+y axes); check and adjust
+''' + "".join(f"{k} = {v:g}\n" for k, v in nominal.items())
+    spec_path = out / "spec.toml"
+    spec_path.write_text(text)
+    rob = load_robot(spec_path)
+    text = text.replace("height = 1.0             # m, replaced below by the model's value",
+                        f"height = {rob.model_height:.3f}           # m, the model's (straight legs)")
+    text = text.replace("com_height = 0.5         # m, replaced below by the model's value",
+                        f"com_height = {rob.model_com_height:.3f}       # m, the model's, nominal posture")
+    spec_path.write_text(text)
+    return spec_path

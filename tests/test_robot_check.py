@@ -9,6 +9,7 @@ import shutil
 from pathlib import Path
 
 import mujoco
+import numpy as np
 import pytest
 
 from capjax import cli, robots, sweep
@@ -173,6 +174,7 @@ def test_check_names_what_a_broken_copy_lacks(tmp_path, capsys):
 
 MENAGERIE_STYLE = """
 <mujoco model="mesh_bot">
+  <compiler angle="radian"/>
   <asset>
     <mesh name="foot" vertex="-0.1 -0.05 -0.03  0.12 -0.05 -0.03  0.12 0.05 -0.03  -0.1 0.05 -0.03
                                -0.1 -0.05 0.0  0.12 -0.05 0.0  0.12 0.05 0.0  -0.1 0.05 0.0"/>
@@ -205,13 +207,17 @@ LEG = """
            </body></body></body></body></body></body>"""
 
 
-def test_check_guides_a_menagerie_style_model(tmp_path, capsys):
+def _menagerie_xml() -> str:
     joints = [f"{s}_{j}" for s in "lr" for j in ("hip_yaw", "hip_roll", "hip_pitch", "knee",
                                                    "ankle_pitch", "ankle_roll")]
-    xml = MENAGERIE_STYLE.format(
+    return MENAGERIE_STYLE.format(
         legs=LEG.format(s="l", y=0.1) + LEG.format(s="r", y=-0.1),
         motors="".join(f'<motor name="{j}" joint="{j}" ctrlrange="-1 1" gear="100"/>'
                        for j in joints))
+
+
+def test_check_guides_a_menagerie_style_model(tmp_path, capsys):
+    xml = _menagerie_xml()
     f = tmp_path / "mesh_bot.xml"
     f.write_text(xml)
     rc, out = _check(capsys, f)
@@ -245,6 +251,38 @@ def test_check_guides_a_menagerie_style_model(tmp_path, capsys):
     ln = _line(out, "left leg joints")
     assert ln.startswith("WARN") and "hip_yaw=l_hip_pitch(+z)" in ln and "kinematic order" in ln
     assert 'joints.left_leg = ["l_hip_pitch", "l_hip_roll", "l_hip_yaw", "l_knee"' in out
+
+
+def test_convert_drafts_a_robot_that_passes_the_check(tmp_path, capsys):
+    # pitch-roll-yaw hips (as the G1), torque motors, mesh feet, no IMU, no site
+    xml = _menagerie_xml().replace('_hip_yaw" axis="0 0 1"', '_hip_yaw" axis="0 1 0"').replace(
+        '_hip_pitch" axis="0 1 0"', '_hip_pitch" axis="0 0 1"')
+    f = tmp_path / "src" / "mesh_bot.xml"
+    f.parent.mkdir()
+    f.write_text(xml)
+    out = tmp_path / "mybot"
+    rc = cli.main(["robot", "convert", str(f), "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert "FAIL" not in text and _line(text, "load_robot").startswith("PASS")
+    r = robots.load_robot(out)
+    assert r.name == "mybot" and r.left_leg[:3] == ("l_hip_pitch", "l_hip_roll", "l_hip_yaw")
+    m = r.mj_model
+    # servos: kp = 150 Nm/rad/kg x mass x the role's share, the motors' force limits
+    kp = {m.actuator(a).name: m.actuator_gainprm[a, 0] for a in range(m.nu)}
+    assert kp["l_knee"] == pytest.approx(150 * 31.0) and kp["l_hip_pitch"] == pytest.approx(0.3 * 150 * 31)
+    assert np.allclose(m.actuator_forcerange[:, 1], 100.0)
+    assert r.nominal_posture["l_knee"] == 0.5 and r.sole.front == pytest.approx(0.11)
+    # the soles now stand on the floor: 4 contacts each at the nominal posture
+    d = mujoco.MjData(m)
+    d.qpos[:] = r.qpos0
+    mujoco.mj_forward(m, d)
+    feet = [m.geom_bodyid[d.contact.geom[i]].max() for i in range(d.ncon)]
+    assert sorted(feet) == sorted([m.body(r.sole_bodies[0]).id] * 4 + [m.body(r.sole_bodies[1]).id] * 4)
+    # and a sweep spec takes it by path
+    spec = tmp_path / "s.toml"
+    spec.write_text(LIPM_SPEC.format(robot="./mybot"))
+    assert Path(sweep.load_spec(spec).robot) == out
 
 
 def test_readme_servo_gains_are_the_models(capsys):
