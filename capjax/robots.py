@@ -1593,7 +1593,7 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     jspec = {j.name: j for j in sp.joints}
     for j in named:
         jn = m.joint(j).name
-        kp = kp_per_kg * mass * _KP_SHARE[role(j)]
+        kp = float(round(kp_per_kg * mass * _KP_SHARE[role(j)]))
         fl = force_limit(j)
         a = sp.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a.set_to_position(kp=kp, kv=kp / 50.0)
@@ -1692,8 +1692,8 @@ ankle_height = {rel[2]:.4f}
     spec_path.write_text(text)
     rob = load_robot(spec_path)
     text = text.replace("height = 1.0             # m, replaced below by the model's value",
-                        f"height = {rob.model_height:.3f}           # m, the model's (straight legs)")
+                        f"height = {rob.model_height:.3f}   # m, the model's (straight legs)")
     text = text.replace("com_height = 0.5         # m, replaced below by the model's value",
-                        f"com_height = {rob.model_com_height:.3f}       # m, the model's, nominal posture")
+                        f"com_height = {rob.model_com_height:.3f}   # m, the model's, nominal")
     spec_path.write_text(text)
     return spec_path

@@ -270,7 +270,7 @@ def test_convert_drafts_a_robot_that_passes_the_check(tmp_path, capsys):
     m = r.mj_model
     # servos: kp = 150 Nm/rad/kg x mass x the role's share, the motors' force limits
     kp = {m.actuator(a).name: m.actuator_gainprm[a, 0] for a in range(m.nu)}
-    assert kp["l_knee"] == pytest.approx(150 * 31.0) and kp["l_hip_pitch"] == pytest.approx(0.3 * 150 * 31)
+    assert kp["l_knee"] == 150 * 31 and kp["l_hip_pitch"] == 0.3 * 150 * 31  # a yaw joint
     assert np.allclose(m.actuator_forcerange[:, 1], 100.0)
     assert r.nominal_posture["l_knee"] == 0.5 and r.sole.front == pytest.approx(0.11)
     # the soles now stand on the floor: 4 contacts each at the nominal posture
@@ -278,7 +278,8 @@ def test_convert_drafts_a_robot_that_passes_the_check(tmp_path, capsys):
     d.qpos[:] = r.qpos0
     mujoco.mj_forward(m, d)
     feet = [m.geom_bodyid[d.contact.geom[i]].max() for i in range(d.ncon)]
-    assert sorted(feet) == sorted([m.body(r.sole_bodies[0]).id] * 4 + [m.body(r.sole_bodies[1]).id] * 4)
+    ids = [m.body(b).id for b in r.sole_bodies]
+    assert sorted(feet) == sorted([ids[0]] * 4 + [ids[1]] * 4)
     # and a sweep spec takes it by path
     spec = tmp_path / "s.toml"
     spec.write_text(LIPM_SPEC.format(robot="./mybot"))
