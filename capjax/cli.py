@@ -54,6 +54,17 @@ def _add_plant_option(p: argparse.ArgumentParser) -> None:
                         "plant instead of its own")
 
 
+def _count(text: str) -> int:
+    """An argparse type: an integer >= 0 (argparse names the option in its error)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} must be >= 0")
+    return v
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--chunk", type=int, default=None, metavar="N",
                    help="cells per compiled batch (default 1024 LIPM, 32 MJX; rounded up "
@@ -109,8 +120,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "results/default for the default study, results/default_lipm for "
                         "the LIPM one)")
     _add_run_options(p)
-    p.add_argument("--max-chunks", type=int, default=None, metavar="N",
+    p.add_argument("--max-chunks", type=_count, default=None, metavar="N",
                    help="stop after N chunks (exit status 3; run again to resume)")
+    p.add_argument("--force", action="store_true",
+                   help="discard what --out holds of an earlier sweep (spec.toml, sweep.json, "
+                        "chunks, results.nc, boundary.nc) and start over; without it a "
+                        "directory of another study or capjax build is refused")
     p.add_argument("--no-boundary", action="store_true", help="skip the [boundary] bisection")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
 
@@ -222,15 +237,20 @@ def _out_dir(args, spec) -> Path:
     return args.out if args.out is not None else Path("results") / spec.name
 
 
-def _same_spec(path: Path, spec) -> bool:
-    from capjax import results
+def _same_spec(path: Path, spec, kind: str = "boundary"):
+    """The results at ``path`` if they are of ``spec``'s study, ``kind`` and this capjax
+    build (a rerun then keeps them), else None (absent, unreadable or stale: recompute)."""
+    from capjax import results, sweep
     if not path.exists():
-        return False
+        return None
     try:
         old = results.load_results(path)
     except Exception:  # noqa: BLE001 -- unreadable: recompute
-        return False
-    return old.attrs.get("spec") == spec.to_toml()
+        return None
+    a = old.attrs
+    ok = (a.get("kind") == kind and a.get("spec") == spec.to_toml()
+          and a.get("capjax_code") == sweep.build_info(spec.plant)["code"])
+    return old if ok else None
 
 
 def _timing_line(what, ds) -> str:
@@ -240,8 +260,9 @@ def _timing_line(what, ds) -> str:
     setup = a.get("setup_time_s", 0.0)
     setup = f"plant setup {setup:.2f} s, " if setup else ""
     fmt = ",.0f" if rate >= 100 else ".3g"
+    over = f" (over {a['sessions']} runs)" if a.get("sessions", 1) > 1 else ""
     return (f"{what}: {setup}compile {a['compile_time_s']:.2f} s{_cache_note()}, run "
-            f"{a['run_time_s']:.2f} s ({rate:{fmt}} {unit}) on {a['device']}")
+            f"{a['run_time_s']:.2f} s ({rate:{fmt}} {unit}) on {a['device']}{over}")
 
 
 def _cache_note() -> str:
@@ -311,12 +332,21 @@ def _reuse_sweep_chunk(args, spec, sweep_chunk: int) -> bool:
 
 
 def cmd_sweep(args) -> int:
+    import contextlib
+
+    from capjax import parallel, sweep
+    spec = _load(args.spec, args.plant)
+    out = _out_dir(args, spec)
+    # one writer per out dir for the whole command (chunks, results, boundary, figures)
+    with sweep.out_dir_lock(out) if parallel.is_writer() else contextlib.nullcontext():
+        return _sweep(args, spec, out)
+
+
+def _sweep(args, spec, out) -> int:
     import time
 
     from capjax import parallel, plot, results, sweep
     t0 = time.perf_counter()
-    spec = _load(args.spec, args.plant)
-    out = _out_dir(args, spec)
     writer = parallel.is_writer()  # several hosts: process 0 writes and reports
     multi = parallel.process_count() > 1
     say = print if writer else (lambda *a, **k: None)
@@ -331,22 +361,29 @@ def cmd_sweep(args) -> int:
             + (f" on {parallel.process_count()} hosts" if multi else ""), flush=True)
         ds = sweep.run_sweep(spec, out, chunk=args.chunk if multi else _shared_chunk(args, spec),
                              devices=args.devices, max_chunks=args.max_chunks,
-                             progress=progress)
+                             progress=progress, force=args.force)
         if writer:
-            written.append(results.save_results(ds, out / "results.nc"))
+            rpath = out / "results.nc"
+            kept = _same_spec(rpath, spec, "sweep") if ds.attrs["cells_run"] == 0 else None
+            if kept is not None:  # nothing ran: keep the file and its provenance as they are
+                ds = kept
+                say(f"sweep: {rpath} is up to date (every chunk was done)")
+            else:
+                written.append(results.save_results(ds, rpath))
             say(_timing_line("sweep", ds), flush=True)
             nd = ds.attrs["n_diverged"]
             if nd:
                 say(f"warning: {nd} rollout(s) diverged (marked, excluded from aggregates)")
     elif writer:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "spec.toml").write_text(spec.to_toml())
+        if args.force:
+            sweep._discard(out)
+        sweep._atomic_write(out / "spec.toml", lambda f: f.write(spec.to_toml()), "w")
     if spec.boundary is not None and not args.no_boundary:
         bpath = out / "boundary.nc"
-        fresh = bool(parallel.broadcast(np.asarray(writer and _same_spec(bpath, spec))))
+        kept = _same_spec(bpath, spec) if writer else None
+        fresh = bool(parallel.broadcast(np.asarray(kept is not None)))
         if fresh:
-            if writer:
-                bd = results.load_results(bpath)
+            bd = kept
             say(f"boundary: {bpath} is up to date")
         else:
             n = spec.boundary_grid().n_cells
@@ -487,16 +524,42 @@ def cmd_render(args) -> int:
 
 def cmd_plot(args) -> int:
     from capjax import plot, results
-    ds = results.load_results(args.results)
+    from capjax.errors import ConfigError, ResultsFileError
+    ds = results.check_result(results.load_results(args.results), args.results)
     out = args.out if args.out is not None else args.results.parent
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out} is an existing file: pass a directory for the figures")
     if ds.attrs.get("kind") == "boundary":
+        if args.boundary is not None:
+            raise ConfigError(f"--boundary: {args.results} is itself a boundary result")
         written = plot.plot_all(None, out, boundary=ds)
     else:
+        bd = None
         bpath = args.boundary or args.results.parent / "boundary.nc"
-        bd = results.load_results(bpath) if bpath.exists() else None
+        if args.boundary is not None and not bpath.exists():
+            raise ConfigError(f"--boundary {bpath}: no such file")
+        if bpath.exists():
+            bd = results.check_result(results.load_results(bpath), bpath, "boundary")
+            diff = results.same_closed_loop(ds, bd)
+            if diff and args.boundary is not None:
+                raise ResultsFileError(
+                    f"--boundary {bpath} is of another study than {args.results} (they "
+                    f"differ in {', '.join(diff)}): pass the boundary.nc of the same sweep")
+            if diff:
+                _warning(f"{bpath} is of another study than {args.results} (they differ in "
+                         f"{', '.join(diff)}): not drawn; the region comes from the grid")
+                bd = None
         written = plot.plot_all(ds, out, boundary=bd)
+    if not written:
+        raise ResultsFileError(
+            f"no figure applies to {args.results} (dims {', '.join(ds.dims) or 'none'}): the "
+            f"figures need a direction axis or a push-size axis (impulse or magnitude)")
     _report(out, written)
     return 0
+
+
+def _warning(msg: str) -> None:
+    print(f"capjax: warning: {msg}", file=sys.stderr, flush=True)
 
 
 def cmd_spec(args) -> int:
@@ -515,36 +578,59 @@ def _report(out: Path, written) -> None:
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``capjax`` command; returns the exit status."""
-    from capjax import parallel
-    parallel.use_all_cpu_cores()  # before JAX starts its backends
-    args = build_parser().parse_args(argv)
-    # several hosts (a no-op without --coordinator or CAPJAX_COORDINATOR)
-    parallel.initialize_distributed(getattr(args, "coordinator", None),
-                                    getattr(args, "num_processes", None),
-                                    getattr(args, "process_id", None))
-    from capjax.errors import CapjaxError
-    from capjax.sweep import SweepInterrupted
+    """Entry point of the ``capjax`` command; returns the exit status (0 done, 2 an error
+    named on stderr, 3 stopped by --max-chunks, 130 Ctrl-C)."""
+    command = None
     try:
-        if hasattr(args, "compile_cache"):  # the commands that compile
-            parallel.use_compile_cache(args.compile_cache)
-        if args.command == "bench":
-            from capjax import bench
-            bench.run(args)
-            return 0
-        return {"sweep": cmd_sweep, "boundary": cmd_boundary, "tune": cmd_tune, "render": cmd_render,
-                "plot": cmd_plot,
-                "spec": cmd_spec}[args.command](args)
-    except SweepInterrupted as e:
-        print(f"capjax: {e}", file=sys.stderr)
-        return 3
+        from capjax import parallel
+        parallel.use_all_cpu_cores()  # before JAX starts its backends
+        args = build_parser().parse_args(argv)
+        command = args.command
+        # several hosts (a no-op without --coordinator or CAPJAX_COORDINATOR)
+        parallel.initialize_distributed(getattr(args, "coordinator", None),
+                                        getattr(args, "num_processes", None),
+                                        getattr(args, "process_id", None))
+        import warnings
+
+        from capjax.errors import CapjaxError, CapjaxWarning
+        from capjax.sweep import SweepInterrupted
+        with warnings.catch_warnings():
+            warnings.simplefilter("always", CapjaxWarning)
+            _show = warnings.showwarning
+
+            def show(message, category, *a, **k):
+                if issubclass(category, CapjaxWarning):
+                    _warning(str(message))
+                else:
+                    _show(message, category, *a, **k)
+
+            warnings.showwarning = show
+            try:
+                if hasattr(args, "compile_cache"):  # the commands that compile
+                    parallel.use_compile_cache(args.compile_cache)
+                if args.command == "bench":
+                    from capjax import bench
+                    bench.run(args)
+                    return 0
+                return {"sweep": cmd_sweep, "boundary": cmd_boundary, "tune": cmd_tune,
+                        "render": cmd_render, "plot": cmd_plot,
+                        "spec": cmd_spec}[args.command](args)
+            except SweepInterrupted as e:
+                print(f"capjax: {e}", file=sys.stderr)
+                return 3
+            except (CapjaxError, FileNotFoundError) as e:
+                print(f"capjax: error: {e}", file=sys.stderr)
+                return 2
+            except OSError as e:  # a file that cannot be written (disk full, permissions)
+                print(f"capjax: error: {e}", file=sys.stderr)
+                return 2
     except KeyboardInterrupt:
-        print("capjax: interrupted; finished chunks are on disk: run the same command "
-              "again to resume", file=sys.stderr)
+        if command == "sweep":
+            print("capjax: interrupted; finished chunks are on disk: run the same command "
+                  "again to resume", file=sys.stderr)
+        else:
+            print("capjax: interrupted", file=sys.stderr)
         return 130
-    except (CapjaxError, FileNotFoundError) as e:
-        print(f"capjax: error: {e}", file=sys.stderr)
-        return 2
 
 
 if __name__ == "__main__":

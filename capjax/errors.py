@@ -17,3 +17,19 @@ class ConfigError(CapjaxError, ValueError):
 
 class RobotModelError(CapjaxError, ValueError):
     """A robot's MJCF or spec is inconsistent (missing joint, site, body, unknown robot)."""
+
+
+class OutDirError(ConfigError):
+    """An output directory that cannot be used as asked: it holds another study or another
+    capjax build's chunks, another process is writing into it, it is not a writable
+    directory, or it has too little free space. The message names the directory and what
+    to do (``--force`` starts it over)."""
+
+
+class ResultsFileError(CapjaxError, ValueError):
+    """A results file (netCDF) that cannot be read, or that is not a capjax result."""
+
+
+class CapjaxWarning(UserWarning):
+    """Something capjax repaired by itself (a damaged chunk run again, a manifest rebuilt);
+    the command prints these as ``capjax: warning: ...``."""

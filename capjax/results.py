@@ -25,12 +25,13 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from capjax.errors import ResultsFileError
 from capjax.sweep import PUSH_AXES, RECORD_FIELDS, record_fields
 
 __all__ = [
     "OUTCOMES", "STRATEGY_CATEGORIES", "aggregate", "boundary_from_grid", "build_dataset",
-    "build_boundary_dataset", "load_results", "outcome", "provenance", "save_results",
-    "strategy_used", "unpushed_baseline",
+    "build_boundary_dataset", "check_result", "load_results", "outcome", "provenance",
+    "same_closed_loop", "save_results", "strategy_used", "unpushed_baseline",
 ]
 
 #: Codes of :func:`strategy_used` (-1: diverged).
@@ -86,6 +87,8 @@ def _device_string(devices) -> str:
 def provenance(spec, timing: Mapping, devices=None) -> dict:
     """netCDF-safe attributes: spec text, versions, git revision, device, seed, timing."""
     import capjax
+    from capjax import sweep
+    build = sweep.build_info(spec.plant)
     attrs = {
         "title": f"capjax sweep {spec.name!r}",
         "description": spec.description,
@@ -105,7 +108,10 @@ def provenance(spec, timing: Mapping, devices=None) -> dict:
         "numpy_version": _version("numpy"),
         "mujoco_version": _version("mujoco"),
         "xarray_version": _version("xarray"),
-        "git_revision": _git_revision(),
+        "git_revision": build["revision"],
+        # the study and the package sources: what a rerun compares before reusing a file
+        "study": sweep.study_hash(spec),
+        "capjax_code": build["code"],
         "device": _device_string(devices),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
@@ -195,9 +201,26 @@ def save_results(ds: xr.Dataset, path: str | Path) -> Path:
 
 
 def load_results(path: str | Path) -> xr.Dataset:
-    """Read a Dataset written by :func:`save_results` (booleans restored), into memory."""
-    with xr.open_dataset(path, engine="h5netcdf") as f:
-        ds = f.load()
+    """Read a Dataset written by :func:`save_results` (booleans restored), into memory.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ResultsFileError: the file is not readable netCDF-4 (truncated, damaged, another
+            format); the message names it.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ResultsFileError(f"{path} is a directory: pass its results.nc or boundary.nc")
+    try:
+        with xr.open_dataset(path, engine="h5netcdf") as f:
+            ds = f.load()
+    except FileNotFoundError:
+        raise
+    except Exception as e:  # noqa: BLE001 - h5py OSError, ValueError, KeyError, ...
+        raise ResultsFileError(
+            f"{path} is not a readable netCDF results file ({type(e).__name__}: {e}); a "
+            f"sweep's results.nc is written again from its chunks by running the same "
+            f"`capjax sweep` with the same --out") from e
     for k, v in list(ds.variables.items()):
         if v.attrs.get(_BOOL_ATTR) == "bool":
             attrs = {a: x for a, x in v.attrs.items() if a != _BOOL_ATTR}
@@ -209,6 +232,34 @@ def load_results(path: str | Path) -> xr.Dataset:
     for k, v in ds.variables.items():
         v.encoding = {}
     return ds
+
+
+def check_result(ds: xr.Dataset, path, kind: str | None = None) -> xr.Dataset:
+    """``ds`` if it is a capjax result (``kind`` "sweep" or "boundary", or the given one),
+    else :class:`ResultsFileError` naming ``path``."""
+    got = ds.attrs.get("kind")
+    allowed = (kind,) if kind else ("sweep", "boundary")
+    if got not in allowed or "spec" not in ds.attrs:
+        what = f"a capjax {' or '.join(allowed)} result"
+        found = (f"its 'kind' attribute is {got!r}" if got is not None
+                 else "it has no 'kind' and 'spec' attributes")
+        raise ResultsFileError(f"{path} is not {what} ({found}): pass the results.nc or "
+                               f"boundary.nc that `capjax sweep` or `capjax boundary` wrote")
+    return ds
+
+
+def same_closed_loop(a: xr.Dataset, b: xr.Dataset) -> list[str]:
+    """What differs between the closed loops of two results (robot, plant, simulation,
+    gait, controller parameters; [] if none): a boundary drawn over a grid must come from
+    the same loop (its axes and pushes may differ)."""
+    from capjax import sweep
+    try:
+        sa, sb = sweep.load_spec(a.attrs["spec"]), sweep.load_spec(b.attrs["spec"])
+    except (KeyError, ValueError) as e:
+        return [f"spec unreadable ({e})"]
+    out = [k for k in ("robot", "plant", "config", "gait", "params")
+           if getattr(sa, k) != getattr(sb, k)]
+    return ["simulation" if k == "config" else k for k in out]
 
 
 # ---- aggregates ---------------------------------------------------------------------------
