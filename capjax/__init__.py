@@ -13,7 +13,7 @@ after the paper's sections (``lipm``, ``footguided``, ``stepping``, ``momentum``
 ``falling``) hold the equations.
 """
 
-from capjax import _entry  # noqa: F401  (first: a Ctrl-C during the imports exits cleanly)
+from capjax import _sigint  # noqa: F401  (first: Ctrl-C handling of the command)
 from capjax import falling, footguided, gait, lipm, momentum, stepping
 from capjax.controller import Command, Observation, controller_step
 from capjax.errors import CapjaxError, ConfigError, RobotModelError

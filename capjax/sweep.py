@@ -103,8 +103,6 @@ import math
 import os
 import re
 import shutil
-import signal
-import threading
 import time
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -114,6 +112,7 @@ from typing import Any
 
 import numpy as np
 
+from capjax import _sigint
 from capjax.errors import ConfigError, OutDirError
 from capjax.params import ControllerParams, GaitParams, Push, Strategies
 
@@ -1500,7 +1499,7 @@ def _open_out_dir(out: Path, spec: SweepSpec, chunk: int | None, n_dev: int, n_c
         if manifest is None and not unreadable:
             _warn(f"{manifest_path} is missing: rebuilt from the {len(found)} chunk(s) "
                   f"(chunk size {stored})")
-        elif manifest["chunk"] != stored:
+        elif manifest is not None and manifest["chunk"] != stored:
             _warn(f"{manifest_path} gives chunk size {manifest['chunk']} but its chunks were "
                   f"run with {stored}: using {stored} (sweep.json rewritten)")
         if chunk is not None and effective_chunk(n_cells, chunk, n_dev, spec.plant) != stored:
@@ -1579,65 +1578,13 @@ def _chunk_path(out: Path, k: int) -> Path:
     return out / "chunks" / f"chunk_{k:05d}.npz"
 
 
-# ---- Ctrl-C -------------------------------------------------------------------------------
-
-class _Interrupts:
-    """While chunks (or bisection iterations) run, SIGINT only notes the request; the loop
-    raises KeyboardInterrupt itself after the chunk in flight. Python's own handler raises
-    wherever the main thread happens to be, and inside a callback whose exceptions are
-    printed and dropped (XLA's ``_xla_gc_callback``, run by the garbage collector) the
-    Ctrl-C was lost and the sweep ran on to the end. A second Ctrl-C raises at once.
-    Installed only over Python's default handler, in the main thread; re-entrant."""
-
-    depth = 0
-    requested = False
-    previous = None
-
-    def __enter__(self):
-        cls = type(self)
-        if cls.depth == 0:
-            cls.requested = False
-            if (threading.current_thread() is threading.main_thread()
-                    and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-                cls.previous = signal.signal(signal.SIGINT, cls._handle)
-        cls.depth += 1
-        return self
-
-    @classmethod
-    def _handle(cls, signum, frame):
-        if cls.requested:
-            raise KeyboardInterrupt
-        cls.requested = True
-        try:
-            os.write(2, b"\ncapjax: stopping after the chunk in flight (Ctrl-C again to stop "
-                        b"at once)\n")
-        except OSError:
-            pass
-
-    @classmethod
-    def check(cls) -> None:
-        if cls.requested:
-            raise KeyboardInterrupt
-
-    def __exit__(self, typ, exc, tb):
-        cls = type(self)
-        cls.depth -= 1
-        if cls.depth == 0:
-            if cls.previous is not None:
-                signal.signal(signal.SIGINT, cls.previous)
-                cls.previous = None
-            if typ is None and cls.requested:
-                cls.requested = False
-                raise KeyboardInterrupt
-        return False
-
-
 def _deferring_interrupts(fn):
+    """Run ``fn`` with Ctrl-C acted on only at ``_sigint.check()`` (between chunks)."""
     import functools
 
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
-        with _Interrupts():
+        with _sigint.Deferred():
             return fn(*args, **kwargs)
     return wrapped
 
@@ -1683,7 +1630,7 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         raise ConfigError(f"max_chunks = {max_chunks} must be >= 0 (--max-chunks N)")
     writer_out = out is not None and _is_writer()
     lock = out_dir_lock(out) if writer_out else contextlib.nullcontext()
-    with lock, _Interrupts():
+    with lock, _sigint.Deferred():
         return _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
 
 
@@ -1751,7 +1698,7 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
 
     runner = Runner(spec.config, round_up(chunk, len(devs)), devs) if todo else None
     t_setup, t_compile = _compile_times_since(t_call)
-    _Interrupts.check()  # a Ctrl-C during the compilation
+    _sigint.check()  # a Ctrl-C during the compilation
     if runner and progress:
         _report_compile(runner, spec, t_setup, t_compile)
     if out is not None and writer:
@@ -1791,7 +1738,7 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
         for i, k in enumerate(todo):
             if max_chunks is not None and i >= max_chunks:
                 break
-            _Interrupts.check()
+            _sigint.check()
             cells = np.arange(k * chunk, min((k + 1) * chunk, n))
             params, pushes = grid.inputs(cells)
             handle = runner.dispatch(params, spec.gait, pushes)
@@ -1802,7 +1749,7 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
             finish(*pending)
     finally:
         bar.close()
-    _Interrupts.check()
+    _sigint.check()
     t_run = time.perf_counter() - t_run0
     if not done.all():
         raise SweepInterrupted(f"stopped after {ran} chunk(s): {int(done.sum())}/{n} cells "
@@ -1899,16 +1846,16 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
 
     bar = tqdm(total=b.n_iter + 2, unit="iter", desc=f"{spec.name} boundary",
                disable=not progress, dynamic_ncols=True)
-    try:  # (a Ctrl-C stops after the iteration in flight: see _Interrupts)
+    try:  # (a Ctrl-C stops after the iteration in flight: capjax._sigint)
         ok_hi, div = evaluate(np.full(n, b.high))
         bar.update()
-        _Interrupts.check()
+        _sigint.check()
         ok_lo, d = evaluate(np.full(n, b.low))
         div |= d
         bar.update()
         lo, hi = np.full(n, b.low), np.full(n, b.high)
         for _ in range(b.n_iter):
-            _Interrupts.check()
+            _sigint.check()
             mid = 0.5 * (lo + hi)
             ok, d = evaluate(mid)
             div |= d
