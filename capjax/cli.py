@@ -27,8 +27,11 @@ import numpy as np
 
 EPILOG = """\
 A sweep writes into --out: spec.toml (the spec, compared on resume), sweep.json and
-chunks/ (finished chunks; an interrupted sweep resumes from them when run again with the
-same spec and --out), results.nc (xarray/netCDF: one dimension per axis), boundary.nc
+chunks/ (finished chunks, each with the study's hash and the capjax build; an interrupted
+sweep -- killed, or Ctrl-C, which stops after the chunk in flight with exit status 130 --
+resumes from them when run again with the same spec and --out; another spec or capjax
+build is refused, --force starts over; a damaged chunk is named and run again; one
+process at a time), results.nc (xarray/netCDF: one dimension per axis), boundary.nc
 (bisected largest recoverable push, if the spec has [boundary]) and the figures
 (region, heatmap_margin, heatmap_outcome, strategy_map, regimes, fall_detection; PNG+PDF).
 Spec format: see studies/README.md or `capjax spec`.
@@ -411,7 +414,7 @@ def _sweep(args, spec, out) -> int:
 
 
 def cmd_boundary(args) -> int:
-    from capjax import plot, results, sweep
+    from capjax import sweep
     spec = _load(args.spec, args.plant, default_plant="lipm")
     if spec.boundary is None:
         from capjax.errors import ConfigError
@@ -421,7 +424,13 @@ def cmd_boundary(args) -> int:
         raw["boundary"] = {**raw["boundary"], "tol": float(args.tol)}
         spec = sweep.load_spec(raw)
     out = _out_dir(args, spec)
-    out.mkdir(parents=True, exist_ok=True)
+    with sweep.out_dir_lock(out):  # (a file, unwritable or in use: refused before compiling)
+        sweep._check_writable(out)
+        return _boundary(args, spec, out)
+
+
+def _boundary(args, spec, out) -> int:
+    from capjax import plot, results, sweep
     bd = sweep.run_boundary(spec, chunk=args.chunk, devices=args.devices,
                             progress=not args.no_progress)
     written = [results.save_results(bd, out / "boundary.nc")]

@@ -195,8 +195,12 @@ def save_results(ds: xr.Dataset, path: str | Path) -> Path:
         elif v.dtype.kind == "U":
             out[k] = v.copy(data=v.values.astype(object))
     tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    out.to_netcdf(tmp, engine="h5netcdf")
-    os.replace(tmp, path)
+    try:
+        out.to_netcdf(tmp, engine="h5netcdf")
+        os.replace(tmp, path)
+    except BaseException:  # (disk full, Ctrl-C): no half-written temp file left behind
+        tmp.unlink(missing_ok=True)
+        raise
     return path
 
 

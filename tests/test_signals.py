@@ -115,7 +115,8 @@ def test_kill_and_ctrl_c_at_several_points_then_resume_equals_uninterrupted(spec
     time.sleep(0.8)  # (importing capjax and JAX takes seconds)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130 and err.strip() == "capjax: interrupted", err
+    assert p.returncode == 130 and err.startswith("capjax: interrupted"), ("1", err)
+    assert "Traceback" not in err and "Exception ignored" not in err, ("1", err)
     assert not _chunks(out)
     lap("1")
 
@@ -133,9 +134,9 @@ def test_kill_and_ctrl_c_at_several_points_then_resume_equals_uninterrupted(spec
     seen = len(_chunks(out))
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
-    assert p.returncode == 130, err
-    assert "Traceback" not in err and "capjax: interrupted" in err and "resume" in err
-    assert seen <= len(_chunks(out)) <= seen + 1 < N_CHUNKS
+    assert p.returncode == 130, ("3", err)
+    assert "Traceback" not in err and "capjax: interrupted" in err and "resume" in err, err
+    assert seen <= len(_chunks(out)) <= seen + 1 < N_CHUNKS, (seen, _chunks(out), err)
     lap("3")
 
     # 4. SIGKILL inside a chunk's write (its temp file complete, not yet renamed)
@@ -144,14 +145,15 @@ def test_kill_and_ctrl_c_at_several_points_then_resume_equals_uninterrupted(spec
     _wait_for(lambda: list((out / "chunks").glob("*.tmp-*")), p)
     p.kill()
     p.wait()
-    assert len(_chunks(out)) == before and list((out / "chunks").glob("*.tmp-*"))
+    assert len(_chunks(out)) == before and list((out / "chunks").glob("*.tmp-*")), \
+        list((out / "chunks").iterdir())
     lap("4")
 
     # 5. the rerun finishes: nothing lost, duplicated or different
     p = _start(driver, _env(cache))
     _, err = p.communicate(timeout=300)
-    assert p.returncode == 0, err
-    assert "warning" not in err, err  # (a killed writer's temp file is removed quietly)
+    assert p.returncode == 0, ("5", err)
+    assert "warning" not in err, ("5", err)  # (a killed writer's temp file is removed quietly)
     assert len(_chunks(out)) == N_CHUNKS and not list((out / "chunks").glob("*.tmp-*"))
     lap("5")
     got = results.load_results(out / "results.nc")
@@ -167,6 +169,9 @@ def test_ctrl_c_inside_a_gc_callback_still_stops_the_sweep(tmp_path, capfd):
     the sweep ran to the end): SIGINT delivered while a garbage-collector callback runs,
     where a KeyboardInterrupt is printed and dropped. The sweep must still stop after the
     chunk in flight."""
+    import threading
+    if threading.current_thread() is not threading.main_thread():
+        pytest.skip("signal handlers are the main thread's")
     spec = sweep.load_spec(RAW)
     out = tmp_path / "o"
     ran = []
