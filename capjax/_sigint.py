@@ -4,8 +4,9 @@ Python's own handler raises KeyboardInterrupt wherever the main thread happens t
 a garbage-collector callback (JAX registers ``_xla_gc_callback``) that exception is printed
 ("Exception ignored in ...") and dropped, and the command ran on to the end. So:
 
-* :func:`handler` never raises inside a gc callback: it delivers the interrupt again a
-  moment later, once the callback has returned;
+* :func:`handler` never raises inside a gc callback, and delivers the interrupt again a
+  moment later unless the command has acted on it (:func:`handled`): raised where it is
+  dropped, it is not lost;
 * while chunks run (:class:`Deferred`, used by the sweep and bisection loops), a Ctrl-C is
   only noted; the loop raises KeyboardInterrupt itself (:func:`check`) after the chunk in
   flight, so finished chunks are on disk and nothing is half written. A second Ctrl-C
@@ -26,6 +27,7 @@ import sys
 import threading
 
 _requested = False
+_pending = False
 _depth = 0
 _previous = None
 
@@ -41,14 +43,23 @@ def _in_gc_callback(frame) -> bool:
 
 
 def _redeliver() -> None:
-    import _thread
-    _thread.interrupt_main(signal.SIGINT)
+    if _pending:
+        import _thread
+        _thread.interrupt_main(signal.SIGINT)
+
+
+def handled() -> None:
+    """The KeyboardInterrupt reached the code that exits (no need to deliver it again)."""
+    global _pending
+    _pending = False
 
 
 def handler(signum, frame):
-    """SIGINT: noted while a :class:`Deferred` block runs (raised on the second), delivered
-    again later from inside a gc callback, else KeyboardInterrupt."""
-    global _requested
+    """SIGINT: noted while a :class:`Deferred` block runs (raised on the second), else
+    KeyboardInterrupt; delivered again shortly unless :func:`handled` is called first, in
+    case it was raised where it is dropped (a gc callback, where it is not raised at all,
+    a ``__del__``, a bare ``except``)."""
+    global _requested, _pending
     if _depth:
         if _requested:
             raise KeyboardInterrupt
@@ -59,8 +70,11 @@ def handler(signum, frame):
         except OSError:
             pass
         return
+    _pending = True
+    t = threading.Timer(0.2, _redeliver)
+    t.daemon = True
+    t.start()
     if _in_gc_callback(frame):
-        threading.Timer(0.05, _redeliver).start()
         return
     raise KeyboardInterrupt
 

@@ -634,6 +634,8 @@ def main(argv=None) -> int:
                 print(f"capjax: error: {e}", file=sys.stderr)
                 return 2
     except KeyboardInterrupt:
+        from capjax import _sigint
+        _sigint.handled()
         if command == "sweep":
             print("capjax: interrupted; finished chunks are on disk: run the same command "
                   "again to resume", file=sys.stderr)
