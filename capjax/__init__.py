@@ -15,7 +15,7 @@ after the paper's sections (``lipm``, ``footguided``, ``stepping``, ``momentum``
 
 from capjax import falling, footguided, gait, lipm, momentum, stepping
 from capjax.controller import Command, Observation, controller_step
-from capjax.errors import CapjaxError, ConfigError, RobotModelError
+from capjax.errors import ArgumentError, CapjaxError, ConfigError, ConfigWarning, RobotModelError
 from capjax.gait import GaitState
 from capjax.lipm import capture_point, omega
 from capjax.params import ControllerParams, GaitParams, Push, SoleGeometry, Strategies, StrideLimits
@@ -45,7 +45,7 @@ def __getattr__(name):
 
 
 __all__ = [
-    "CapjaxError", "Command", "ConfigError", "ControllerParams", "GaitParams", "GaitState",
+    "ArgumentError", "CapjaxError", "Command", "ConfigError", "ConfigWarning", "ControllerParams", "GaitParams", "GaitState",
     "LipmConfig", "MjxConfig", "MjxPlant", "MjxRecord", "Observation", "Push", "Record",
     "RobotModelError", "SoleGeometry", "SolverSettings", "Strategies", "StrideLimits",
     "aggregate", "batch_axes", "capture_point", "controller_step", "falling", "footguided",

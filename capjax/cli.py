@@ -62,6 +62,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="shard each batch over the first N devices (default: all; on a CPU "
                         "one host device per core)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--max-cells", type=int, default=None, metavar="N",
+                   help="confirm a sweep or bisection of up to N cells (default limit 10^7 "
+                        "LIPM, 10^5 MJX; a larger one is refused with its cell count, memory "
+                        "and time estimate)")
     _add_host_options(p)
 
 
@@ -161,7 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render a cell of this sweep result (with --cell); default: the push "
                         "given by the options below")
     p.add_argument("--cell", nargs="+", default=[], metavar="DIM=VALUE",
-                   help="the cell: one DIM=VALUE (nearest coordinate) or DIM=#INDEX per "
+                   help="the cell: one DIM=VALUE (a grid value, to float round-off) or DIM=#INDEX per "
                         "dimension of RESULTS")
     p.add_argument("--plant", choices=PLANTS, default="mjx")
     p.add_argument("--robot", default="chidori")
@@ -323,6 +327,11 @@ def cmd_sweep(args) -> int:
     progress = not args.no_progress and writer
     ds = bd = None
     written = []
+    if spec.boundary is not None and not args.no_boundary:  # refuse before the sweep runs
+        n_iter = spec.boundary.n_iter + 2
+        sweep.check_size(spec, spec.boundary_grid(), f"boundary {spec.name!r}",
+                         rollouts=spec.boundary_grid().n_cells * n_iter,
+                         max_cells=args.max_cells, devices=args.devices)
     if spec.axes:
         n = spec.grid().n_cells
         say(f"sweep {spec.name!r} ({spec.plant} plant, {spec.robot}): {n} cells "
@@ -331,7 +340,7 @@ def cmd_sweep(args) -> int:
             + (f" on {parallel.process_count()} hosts" if multi else ""), flush=True)
         ds = sweep.run_sweep(spec, out, chunk=args.chunk if multi else _shared_chunk(args, spec),
                              devices=args.devices, max_chunks=args.max_chunks,
-                             progress=progress)
+                             progress=progress, max_cells=args.max_cells)
         if writer:
             written.append(results.save_results(ds, out / "results.nc"))
             say(_timing_line("sweep", ds), flush=True)
@@ -356,7 +365,7 @@ def cmd_sweep(args) -> int:
             reuse = not multi and ds is not None and _reuse_sweep_chunk(args, spec, ds.attrs["chunk"])
             bd = sweep.run_boundary(spec, chunk=ds.attrs["chunk"] if reuse else args.chunk,
                                     devices=args.devices, progress=progress,
-                                    exact_chunk=reuse)
+                                    exact_chunk=reuse, max_cells=args.max_cells)
             if writer:
                 written.append(results.save_results(bd, bpath))
             say(_timing_line("boundary", bd), flush=True)
@@ -386,7 +395,7 @@ def cmd_boundary(args) -> int:
     out = _out_dir(args, spec)
     out.mkdir(parents=True, exist_ok=True)
     bd = sweep.run_boundary(spec, chunk=args.chunk, devices=args.devices,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, max_cells=args.max_cells)
     written = [results.save_results(bd, out / "boundary.nc")]
     print(_timing_line("boundary", bd))
     var = bd[f"max_{spec.boundary.over}"]

@@ -17,3 +17,15 @@ class ConfigError(CapjaxError, ValueError):
 
 class RobotModelError(CapjaxError, ValueError):
     """A robot's MJCF or spec is inconsistent (missing joint, site, body, unknown robot)."""
+
+
+class ConfigWarning(UserWarning):
+    """A value that is legal but probably not what was meant (a push cut short by the end
+    of the rollout, a very coarse control period, a robot that never leaves its standing
+    phase). The message names the field, like :class:`ConfigError`'s."""
+
+
+class ArgumentError(CapjaxError, TypeError):
+    """A function got an argument of the wrong kind (``None`` or a ``GaitParams`` where a
+    ``Push`` or ``ControllerParams`` belongs, a path where a ``SweepSpec`` belongs, batch
+    leaves of different lengths). The message names the argument and what it takes."""

@@ -27,8 +27,24 @@ def _concrete(x):
         return None
 
 
+def _check_numeric(owner: str, name: str, value) -> None:
+    """A number or an array of numbers (a string such as "300" would pass NumPy's float
+    conversion here and fail later inside JAX with no field name)."""
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(value)):
+        return
+    ok = not isinstance(value, (str, bytes)) and value is not None
+    if ok:
+        try:
+            ok = np.asarray(value).dtype.kind in "biuf"
+        except (TypeError, ValueError):
+            ok = False
+    if not ok:
+        raise ConfigError(f"{owner}.{name} = {value!r} must be a number or an array of numbers")
+
+
 def _check(owner: str, name: str, value, lo=None, hi=None, lo_open=False, hi_open=False,
            hint: str = ""):
+    _check_numeric(owner, name, value)
     v = _concrete(value)
     if v is None:
         return
@@ -239,7 +255,8 @@ class Push:
 
     def validate(self) -> "Push":
         _check("Push", "magnitude", self.magnitude, 0.0, 1e5)
-        _check("Push", "direction", self.direction, -100.0, 100.0)
+        _check("Push", "direction", self.direction, -2 * math.pi - 1e-9, 2 * math.pi + 1e-9,
+               hint=" rad (radians, 0 = forward, pi/2 = left; degrees? np.deg2rad)")
         _check("Push", "onset", self.onset, 0.0, None)
         _check("Push", "duration", self.duration, 0.0, None)
         _check("Push", "height", self.height, 0.0, None)

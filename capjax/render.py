@@ -320,7 +320,8 @@ def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: 
 
 def cell_inputs(results_path: str | Path, selection: dict[str, str]):
     """(spec, ControllerParams, Push) of one cell of a sweep's results.nc: ``selection``
-    maps each dimension to a coordinate value (nearest numeric match; strings exact) or
+    maps each dimension to a coordinate value (a grid value to float round-off, else an
+    error naming the range and the nearest values; strings exact) or
     ``#k`` (index); unset dimensions of size 1 are taken, others are an error."""
     from capjax import results, sweep
     ds = results.load_results(results_path)
@@ -340,11 +341,15 @@ def cell_inputs(results_path: str | Path, selection: dict[str, str]):
         v = selection[d]
         coord = ds[d].values
         if v.startswith("#"):
-            k = int(v[1:])
+            try:
+                k = int(v[1:])
+            except ValueError:
+                raise ConfigError(f"--cell {d}={v!r}: #INDEX takes an integer in "
+                                  f"0..{size - 1}") from None
             if not 0 <= k < size:
                 raise ConfigError(f"--cell {d}=#{k}: index must be in 0..{size - 1}")
         elif coord.dtype.kind in "fiu":
-            k = int(np.argmin(np.abs(coord.astype(float) - float(v))))
+            k = _grid_index(d, v, coord.astype(float), ds[d].attrs.get("units", ""))
         else:
             hits = np.nonzero(coord.astype(str) == v)[0]
             if not len(hits):
@@ -357,6 +362,29 @@ def cell_inputs(results_path: str | Path, selection: dict[str, str]):
                           f"are {list(grid.dims)}")
     flat = int(np.ravel_multi_index(index, grid.shape)) if grid.shape else 0
     return (spec, *spec_cell(spec, flat))
+
+
+def _grid_index(dim: str, text: str, coord: np.ndarray, units: str) -> int:
+    """Index of the grid value ``text`` names on numeric dimension ``dim``: equal up to
+    float round-off (a value typed from a printout), else an error naming the range and the
+    nearest grid values (no silent snapping to another cell)."""
+    u = f" {units}" if units and units != "1" else ""
+    span = (f"{dim} has {len(coord)} value(s) from {coord.min():g} to {coord.max():g}{u}")
+    try:
+        x = float(text)
+    except ValueError:
+        raise ConfigError(f"--cell {dim}={text!r} is not a number: {span}") from None
+    if not np.isfinite(x):
+        raise ConfigError(f"--cell {dim}={text!r} is not a finite number: {span}")
+    scale = max(float(np.max(np.abs(coord))), 1.0)
+    hits = np.nonzero(np.abs(coord - x) <= 1e-9 * scale)[0]
+    if len(hits):
+        return int(hits[0])
+    order = np.argsort(np.abs(coord - x), kind="stable")[:2]
+    near = " or ".join(f"{coord[i]:g} (#{i})" for i in sorted(order, key=lambda i: coord[i]))
+    where = "outside" if not coord.min() <= x <= coord.max() else "inside"
+    raise ConfigError(f"--cell {dim}={x:g}{u} is not a grid value ({where} the grid: {span}); "
+                      f"nearest: {near}")
 
 
 def spec_cell(spec, cell: int):

@@ -426,6 +426,10 @@ def _place_on_floor(m: mujoco.MjModel, q: np.ndarray, root_adr: int,
     return q
 
 
+#: Largest relative difference between a spec's ``mass`` and its MJCF's total body mass.
+MASS_TOLERANCE = 0.02
+
+
 def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -> Robot:
     """Load a robot by name (see :func:`available_robots`) or by spec path.
 
@@ -617,10 +621,19 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     mujoco.mj_kinematics(m, d)
     model_height = max(_geom_top_z(m, d, g) for g in robot_geoms)
 
+    # The spec's mass is the robot's published figure; a model far from it is a wrong
+    # MJCF (or spec), and the controller would plan with the wrong weight.
+    mass, model_mass = spec.positive("mass"), float(m.body_mass.sum())
+    if abs(mass - model_mass) > MASS_TOLERANCE * model_mass:
+        raise RobotModelError(
+            f"{spec_path}: mass = {mass:g} kg, but the bodies of {mjcf_path.name} weigh "
+            f"{model_mass:.4g} kg: they must agree within {MASS_TOLERANCE:.0%} (fix the "
+            f"spec's mass or the MJCF's body masses)")
+
     return Robot(
         name=spec.get("name", str), description=spec.get("description", str, ""),
         spec_path=spec_path, mjcf_path=mjcf_path,
-        mass=spec.positive("mass"), height=spec.positive("height"),
+        mass=mass, height=spec.positive("height"),
         com_height=spec.positive("com_height"), foot_width=spec.positive("foot_width"),
         theta_lim=theta_lim,
         root_body=body_fields["bodies.root"], torso_body=body_fields["bodies.torso"],
@@ -644,7 +657,7 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
         floor_geom_id=floor,
         sole_geom_ids=(_ro(sole_ids[0]), _ro(sole_ids[1])), fall_geom_ids=_ro(fall_ids),
         qpos0=_ro(qpos0, float), ctrl0=_ro(ctrl0, float), ctrl_fall=_ro(ctrl_fall, float),
-        model_mass=float(m.body_mass.sum()), model_height=model_height,
+        model_mass=model_mass, model_height=model_height,
         model_com_height=model_com_height, model_am_inertia=model_am_inertia,
     )
 

@@ -95,12 +95,15 @@ rounding (in float32 a push on the recoverable boundary can flip; see tests/test
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
 import json
 import math
 import os
 import time
 import tomllib
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -108,7 +111,7 @@ from typing import Any
 
 import numpy as np
 
-from capjax.errors import ConfigError
+from capjax.errors import ArgumentError, ConfigError, ConfigWarning
 from capjax.params import ControllerParams, GaitParams, Push, Strategies
 
 __all__ = [
@@ -224,6 +227,17 @@ ACCEL_CHUNKS = {"lipm": 262144, "mjx": 16384}
 #: Fraction of a device's memory a chunk may take.
 MEMORY_FRACTION = 0.75
 DEFAULT_CHUNK = DEFAULT_CHUNKS["lipm"]
+#: Most cells a sweep (or bisection) runs unless confirmed with ``max_cells=N`` (CLI
+#: ``--max-cells N``): on 2 CPU cores about 40 min of 4 s LIPM rollouts, or 6 h of
+#: full-body ones (an accelerator is ~100x faster). Above it the run is refused with the
+#: cell count and the memory and time it would take.
+MAX_CELLS = {"lipm": 10_000_000, "mjx": 100_000}
+#: Rough throughput per device (LIPM controller ticks/s, full-body physics steps/s) from
+#: the project's benchmarks (README "Speed", studies/README.md), for the time estimate.
+STEP_RATES = {("lipm", "cpu"): 1.5e6, ("lipm", "accel"): 1e8,
+              ("mjx", "cpu"): 4e3, ("mjx", "accel"): 1.5e6}
+#: A sweep or bisection this big (cells) or slow (estimated s) prints its estimate first.
+ESTIMATE_CELLS, ESTIMATE_SECONDS = 100_000, 60.0
 
 
 def _fmt_allowed(names) -> str:
@@ -267,32 +281,81 @@ def strategies_for(name: str, base: Strategies | None = None) -> Strategies:
 
 # ---- axes ---------------------------------------------------------------------------------
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class Axis:
     """One sweep axis. ``values`` are in spec-file units (deg for direction).
 
     kind: "push", "param" or "strategy". random: drawn uniformly (joins the ``sample``
-    dimension).
+    dimension). An axis given as ``{start, stop, num}`` or ``{random, num}`` is lazy: its
+    size and bounds are known at once, its values are computed only where cells need
+    them (so a spec of 10^9 cells can be checked and refused without building them).
     """
 
     name: str
-    values: tuple
+    values_: tuple | None  # explicit values; None: generated from ``span``/``draw``
     kind: str
     units: str
     random: bool = False
+    span: tuple | None = None  # (start, stop, num): inclusive linspace, rounded to 12 decimals
+    draw: tuple | None = None  # (low, high, num, PCG64 state): uniform draws
+
+    def __len__(self) -> int:
+        if self.values_ is not None:
+            return len(self.values_)
+        return int((self.span or self.draw)[2])
 
     @property
+    def bounds(self) -> tuple:
+        """(lowest, highest) value without computing the values (random: the declared
+        ``low``/``high``, which every draw lies within)."""
+        if self.span is not None:
+            return tuple(sorted(self.span[:2]))
+        if self.draw is not None:
+            return self.draw[0], self.draw[1]
+        return min(self.values_), max(self.values_)
+
+    @functools.cached_property
+    def values(self) -> tuple:
+        if self.values_ is not None:
+            return self.values_
+        return tuple(float(x) for x in self._numeric())
+
+    def _numeric(self) -> np.ndarray:
+        if self.span is not None:
+            a, b, num = self.span
+            return np.round(np.linspace(a, b, num), 12)
+        low, high, num, state = self.draw
+        g = np.random.Generator(np.random.PCG64())
+        g.bit_generator.state = state
+        return g.uniform(low, high, num)
+
+    @functools.cached_property
     def array(self) -> np.ndarray:
         if self.name in ("support", "strategy_set"):
             return np.array(self.values, dtype=object)
         if self.name == "step":
             return np.asarray(self.values, dtype=np.int64)
+        if self.values_ is None:
+            return self._numeric().astype(np.float64)
         return np.asarray(self.values, dtype=np.float64)
+
+    def take(self, idx: np.ndarray) -> np.ndarray:
+        """Values at indices ``idx``; a range axis computes them without the rest (the
+        same numbers as ``array[idx]``: numpy's linspace is ``i * step + start``, the last
+        exactly ``stop``)."""
+        if self.span is not None and self.span[2] > 1:
+            a, b, num = self.span
+            i = np.asarray(idx, np.int64)
+            v = np.where(i == num - 1, b, i.astype(np.float64) * ((b - a) / (num - 1)) + a)
+            return np.round(v, 12)
+        return self.array[idx]
 
 
 def _num(where: str, v, integer=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise ConfigError(f"{where} = {v!r} must be a number")
+    if not math.isfinite(v):  # TOML and YAML accept nan/inf; no spec value means them
+        raise ConfigError(f"{where} = {v!r} must be a finite number")
     if integer:
         if int(v) != v:
             raise ConfigError(f"{where} = {v!r} must be an integer")
@@ -361,17 +424,20 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
         a, b = _num(f"{w}.start", d["start"]), _num(f"{w}.stop", d["stop"])
         if num > 1 and a == b:
             raise ConfigError(f"{w}: empty range (start = stop = {a:g} with num = {num})")
-        # rounded to 12 decimals so that e.g. 0.15 and 0.0 are exact coordinates
-        return Axis(name, tuple(float(x) for x in np.round(np.linspace(a, b, num), 12)),
-                    kind, units)
+        # rounded to 12 decimals so that e.g. 0.15 and 0.0 are exact coordinates (lazy:
+        # see Axis)
+        return Axis(name, None, kind, units, span=(a, b, num))
     r = d["random"]
     if not isinstance(r, Mapping) or set(r) != {"low", "high"}:
         raise ConfigError(f"{w}.random must be a table {{low, high}}, got {r!r}")
     lo, hi = _num(f"{w}.random.low", r["low"]), _num(f"{w}.random.high", r["high"])
     if not hi > lo:
         raise ConfigError(f"{w}: empty range (random.low = {lo:g} >= random.high = {hi:g})")
-    return Axis(name, tuple(float(x) for x in rng.uniform(lo, hi, num)), kind, units,
-                random=True)
+    # lazy: keep the generator's state and skip the num draws (one 64-bit output each),
+    # so the axes after this one draw what they would have drawn
+    state = rng.bit_generator.state
+    rng.bit_generator.advance(num)
+    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state))
 
 
 def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
@@ -389,7 +455,7 @@ def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
         raise ConfigError(f"[{where}]: axis 'strategy_set' excludes 'strategies.*' axes")
     if "am_inertia" in names and any(n.startswith("am_inertia.") for n in names):
         raise ConfigError(f"[{where}]: axis 'am_inertia' excludes 'am_inertia.N' axes")
-    nums = {a.name: len(a.values) for a in axes if a.random}
+    nums = {a.name: len(a) for a in axes if a.random}
     if len(set(nums.values())) > 1:
         raise ConfigError(f"[{where}]: random axes share one 'sample' dimension and must "
                           f"have the same num, got {nums}")
@@ -398,23 +464,40 @@ def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
     return axes
 
 
+#: Spec-file range of a push direction (deg): one turn either way. Beyond it a value is
+#: almost surely radians or a typo (6000 deg is 16.7 turns).
+DIRECTION_RANGE = (-360.0, 360.0)
+
+
 def _check_axis_range(a: Axis, where: str) -> None:
+    """Each push axis within its range, from its bounds (no values are built)."""
     if a.kind != "push" or a.name == "support":
         return
-    v = a.array.astype(float)
-    w = f"axis {where}.{a.name!r}"
-    if not np.all(np.isfinite(v)):
+    lo, hi = (float(x) for x in a.bounds)
+    w = f"{where}.{a.name}"
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ConfigError(f"{w}: values must be finite")
     checks = {"magnitude": (0, "N"), "impulse": (0, "N s"), "onset": (0, "s"),
-              "duration": (0, "s"), "height": (0, "m"), "step": (0, "")}
-    if a.name in checks and np.any(v < 0):
-        lo, u = checks[a.name]
-        raise ConfigError(f"{w}: {v[v < 0][0]:g} {u} is negative: {a.name} must be >= 0 {u}")
-    if a.name == "phase" and np.any((v < 0) | (v > 1)):
-        raise ConfigError(f"{w}: phase must be in [0, 1] (fraction of the single support)")
+              "height": (0, "m"), "step": (0, "")}
+    if a.name in checks and lo < 0:
+        _, u = checks[a.name]
+        raise ConfigError(f"{w}: {lo:g} {u} is negative: {a.name} must be >= 0 {u}".replace("  ", " "))
+    if a.name == "duration" and lo <= 0:
+        raise ConfigError(f"{w}: {lo:g} s must be > 0 s (a push of no duration never happens)")
+    if a.name == "phase" and (lo < 0 or hi > 1):
+        bad = lo if lo < 0 else hi
+        raise ConfigError(f"{w}: {bad:g} must be in [0, 1] (fraction of the single support)")
+    if a.name == "direction" and (lo < DIRECTION_RANGE[0] or hi > DIRECTION_RANGE[1]):
+        bad = lo if lo < DIRECTION_RANGE[0] else hi
+        raise ConfigError(f"{w}: {bad:g} deg must be in [{DIRECTION_RANGE[0]:g}, "
+                          f"{DIRECTION_RANGE[1]:g}] deg (degrees, 0 = forward, 90 = left)")
 
 
 # ---- the spec -----------------------------------------------------------------------------
+
+#: Most bisection steps a boundary may ask for (``boundary.tol``'s lower bound).
+MAX_BISECTIONS = 24
+
 
 @dataclasses.dataclass(frozen=True)
 class BoundarySpec:
@@ -533,6 +616,9 @@ def _parse_push(table: Mapping) -> dict[str, Any]:
 def read_spec(source: str | Path | Mapping[str, Any]) -> dict:
     """The raw table of a spec: a ``.toml``/``.yaml``/``.yml`` path (safe loaders only), a
     TOML string or a mapping. Raises :class:`ConfigError` for a missing or malformed file."""
+    if not isinstance(source, (str, os.PathLike, Mapping)):
+        raise ArgumentError(f"load_spec(source={source!r}): a spec source is a .toml/.yaml "
+                            f"path, a TOML string or a mapping (got {type(source).__name__})")
     if isinstance(source, Mapping):
         raw = dict(source)
     else:
@@ -609,9 +695,10 @@ def _build_spec(raw: dict) -> SweepSpec:
             if k in sim:
                 sim[k] = _num(f"simulation.{k}", sim[k])
                 if not sim[k] > 0:
-                    raise ConfigError(f"simulation.{k} = {sim[k]:g} s must be > 0"
-                                      + (" (negative duration)" if k == "duration" else ""))
-        config = LipmConfig(**sim)
+                    raise ConfigError(f"simulation.{k} = {sim[k]:g} {'m' if k == 'fall_distance' else 's'}"
+                                      f" must be > 0")
+        with _spec_names("LipmConfig."):
+            config = LipmConfig(**sim)
         base_params, base_gait = ControllerParams(), GaitParams()
 
     gait = _override(base_gait, _check_keys("gait", raw.get("gait"), _GAIT_KEYS), "gait")
@@ -634,8 +721,14 @@ def _build_spec(raw: dict) -> SweepSpec:
         if low < 0 or not high > low:
             raise ConfigError(f"boundary: empty range [low = {low:g}, high = {high:g}] "
                               f"{PUSH_AXES[over]}: need 0 <= low < high")
-        if not tol > 0:
-            raise ConfigError(f"boundary.tol = {tol:g} must be > 0")
+        # Finer than 2^-MAX_BISECTIONS of the range is below float32 resolution of the
+        # push: more halvings only rerun the same rollouts (1e-300 asked for ~1,000).
+        tol_min = (high - low) * 2.0 ** -MAX_BISECTIONS
+        if not tol_min <= tol <= high - low:
+            raise ConfigError(
+                f"boundary.tol = {tol:g} {PUSH_AXES[over]} must be in [{tol_min:.3g}, "
+                f"{high - low:g}] (from (high - low) / 2^{MAX_BISECTIONS} to high - low: at "
+                f"most {MAX_BISECTIONS} bisection steps)")
         baxes = _parse_axes(b.get("axes"), rng, "boundary.axes")
         for a in baxes:
             if a.name in ("impulse", "magnitude"):
@@ -689,6 +782,20 @@ class MjxSweepConfig:
         # Settings left to the robot (None) are filled in here, so that equal settings
         # are one cache key however they were given, and results record the values used.
         object.__setattr__(self, "mjx", self.mjx.for_robot(_robot_model(self.robot)))
+        from capjax.plants.lipm import MAX_QUIET_DT
+        dt, dec = self.dt, self.mjx.decimation
+        if round(self.duration / dt) < 1:  # the rollout's scan would have no tick
+            raise ConfigError(
+                f"MjxConfig.decimation = {dec}: the control period timestep x decimation = "
+                f"{dt:g} s is longer than MjxConfig.duration = {self.duration:g} s (no control "
+                f"tick); decimation must be at most {max(1, int(self.duration / self.timestep))}")
+        if dt > MAX_QUIET_DT:
+            import warnings
+
+            from capjax.errors import ConfigWarning
+            warnings.warn(f"MjxConfig.decimation = {dec}: the control period {dt:g} s is "
+                          f"coarser than {MAX_QUIET_DT:g} s (the stabiliser, IK and swing run "
+                          f"once per period)", ConfigWarning, stacklevel=3)
 
     @property
     def dt(self) -> float:
@@ -771,10 +878,25 @@ def _mjx_setup(robot: str, table):
         integer = cfg_fields[k].type in ("int", int)
         kw[k] = _num(f"simulation.{k}", v, integer=integer)
         if k in ("duration", "standing_time") and not kw[k] > 0:
-            raise ConfigError(f"simulation.{k} = {kw[k]:g} s must be > 0"
-                              + (" (negative duration)" if k == "duration" else ""))
-    config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts)
+            raise ConfigError(f"simulation.{k} = {kw[k]:g} s must be > 0")
+    with _spec_names("MjxConfig."):
+        config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts)
     return config, controller_params_for(r), gait_params_for(r)
+
+
+@contextlib.contextmanager
+def _spec_names(prefix: str):
+    """Errors and warnings of a config class built from ``[simulation]`` name the spec's
+    key (``simulation.dt``), not the class field (``LipmConfig.dt``)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield
+        except ConfigError as e:
+            raise ConfigError(str(e).replace(prefix, "simulation.")) from None
+    for w in caught:
+        msg = str(w.message).replace(prefix, "simulation.")
+        warnings.warn(msg, w.category, stacklevel=4)
 
 
 # ---- TOML output --------------------------------------------------------------------------
@@ -837,15 +959,15 @@ class Grid:
             if a.random:
                 if "sample" not in dims:
                     dims.append("sample")
-                    sizes.append(len(a.values))
+                    sizes.append(len(a))
                     self.dim_axes.append([])
                 self.dim_axes[dims.index("sample")].append(a)
             else:
                 dims.append(a.name)
-                sizes.append(len(a.values))
+                sizes.append(len(a))
                 self.dim_axes.append([a])
         self.dims, self.shape = tuple(dims), tuple(sizes)
-        self.n_cells = int(np.prod(self.shape)) if self.shape else 1
+        self.n_cells = math.prod(self.shape)  # exact (np.prod wraps around past 2^63)
         names = {a.name for a in axes}
         push = spec.push
         if over is None:
@@ -875,7 +997,7 @@ class Grid:
         out = {}
         for d, axes in enumerate(self.dim_axes):
             for a in axes:
-                out[a.name] = a.array[idx[d]]
+                out[a.name] = a.take(idx[d])
         return out
 
     def _push_value(self, vals, key, default, n):
@@ -888,8 +1010,10 @@ class Grid:
         float64 leaves of shape (len(cells),). ``size``: the impulse/magnitude to use
         (boundary mode), else from the axes/push table."""
         cells = np.asarray(cells, dtype=np.int64)
-        n = len(cells)
-        vals = self._values(cells)
+        return self._inputs_of(self._values(cells), len(cells), size)
+
+    def _inputs_of(self, vals: dict[str, np.ndarray], n: int, size: np.ndarray | None = None):
+        """:meth:`inputs` of ``n`` cells whose axis values are ``vals`` (name -> (n,))."""
         spec, gait = self.spec, self.spec.gait
         duration = self._push_value(vals, "duration", 0.1, n).astype(float)
         if size is None:
@@ -926,20 +1050,78 @@ class Grid:
         return params, push
 
     def validate(self, block: int = 65536) -> None:
-        """Check every cell's push and parameters (ConfigError naming the field)."""
-        if self.size_key == "impulse":
-            names = {a.name for a in self.axes}
-            dur = (self.spec.push.get("duration", 0.1) if "duration" not in names else
-                   min(next(a for a in self.axes if a.name == "duration").values))
-            if dur <= 0:
-                raise ConfigError("push duration must be > 0 s with an impulse "
-                                  "(magnitude = impulse / duration)")
-        for s in range(0, self.n_cells, block):
-            cells = np.arange(s, min(s + block, self.n_cells))
-            params, push = self.inputs(cells, None if self.over is None else
-                                       np.full(len(cells), self.spec.boundary.high))
-            push.validate()
-            params.validate(self.spec.gait)
+        """Check every cell's push and parameters (ConfigError naming the field).
+
+        Up to ``block`` cells every cell is built and checked. A larger grid is checked at
+        its corners (the lowest and highest value of every numeric axis, every value of a
+        categorical one), without building its cells: every constraint is a bound on one
+        value or an order between two (``t_min <= t_max``, ``magnitude = impulse /
+        duration``, the onset from phase, support and step), each monotone in every axis,
+        so a corner breaks it whenever any cell does.
+        """
+        self._check_timing()
+        if self.n_cells <= block:
+            vals, n = self._values(np.arange(self.n_cells)), self.n_cells
+        else:
+            vals, n = self._corners()
+        params, push = self._inputs_of(vals, n, None if self.over is None else
+                                       np.full(n, self.spec.boundary.high))
+        push.validate()
+        params.validate(self.spec.gait)
+
+    def _corners(self) -> tuple[dict[str, np.ndarray], int]:
+        cands = []
+        for a in self.axes:
+            if a.name in ("support", "strategy_set"):
+                cands.append(np.array(a.values, dtype=object))
+            else:
+                lo, hi = a.bounds
+                cands.append(np.array(sorted({lo, hi}),
+                                      dtype=np.int64 if a.name == "step" else np.float64))
+        shape = [len(c) for c in cands]
+        n = math.prod(shape)
+        idx = np.unravel_index(np.arange(n), shape)
+        return {a.name: c[i] for a, c, i in zip(self.axes, cands, idx)}, n
+
+    def _highest(self, key: str, default):
+        """(highest value, its spec path) of push setting ``key`` over the grid."""
+        for a in self.axes:
+            if a.name == key:
+                where = "boundary.axes" if self.over is not None else "axes"
+                hi = ("left" if "left" in a.values else "right") if key == "support" \
+                    else a.bounds[1]
+                return hi, f"{where}.{key}"
+        return self.spec.push.get(key, default), f"push.{key}"
+
+    def _check_timing(self) -> None:
+        """The latest push starts before the rollout ends (else no cell is pushed: each
+        would be "recovered"); a push cut short by the end is warned about."""
+        cfg, gait = self.spec.config, self.spec.gait
+        end = float(cfg.duration)
+        if self.timing == "onset":
+            onset, src = self._highest("onset", 1.0)
+            how = f"{src} = {onset:g} s"
+        else:
+            phase, p_src = self._highest("phase", 0.5)
+            step, s_src = self._highest("step", 0)
+            side, side_src = self._highest("support", "right")
+            k = 2 * int(step) + (side == "left")
+            onset = (float(cfg.standing_time) + k * float(gait.step_time)
+                     + float(phase) * float(gait.t_ss))
+            how = (f"simulation.standing_time {float(cfg.standing_time):g} s + (2 x {s_src} "
+                   f"{int(step)} + {int(side == 'left')} for {side_src} {side!r}) x "
+                   f"gait.step_time {float(gait.step_time):g} s + {p_src} {float(phase):g} x "
+                   f"single support {float(gait.t_ss):g} s")
+        if not onset < end:
+            raise ConfigError(
+                f"push onset {onset:g} s ({how}) is not before the end of the rollout "
+                f"(simulation.duration = {end:g} s): a push must start before the rollout ends "
+                f"(lengthen simulation.duration or push earlier)")
+        dur, d_src = self._highest("duration", 0.1)
+        if onset + float(dur) > end + 1e-9:
+            warnings.warn(f"the push ({d_src} = {float(dur):g} s from onset {onset:g} s) ends "
+                          f"after the rollout (simulation.duration = {end:g} s): its impulse "
+                          f"is cut short", ConfigWarning, stacklevel=4)
 
     def coords(self) -> dict[str, tuple]:
         """xarray coordinates: name -> (dims, values, attrs)."""
@@ -1256,6 +1438,71 @@ def _report_compile(runner: "Runner", spec: SweepSpec, t_setup: float, t_compile
         print(f"compiled {runner.chunk}-cell batch in {t_compile:.1f} s", flush=True)
 
 
+def _fmt_bytes(b: float) -> str:
+    for unit in ("B", "KiB", "MiB", "GiB", "TiB"):
+        if b < 1024 or unit == "TiB":
+            return f"{b:.3g} {unit}"
+        b /= 1024
+
+
+def _fmt_seconds(t: float) -> str:
+    if t < 120:
+        return f"{t:.3g} s"
+    if t < 7200:
+        return f"{t / 60:.3g} min"
+    if t < 2 * 86400:
+        return f"{t / 3600:.3g} h"
+    return f"{t / 86400:.3g} days"
+
+
+def estimate(spec: SweepSpec, n_cells: int, rollouts: int | None = None,
+             n_devices: int = 1, platform: str = "cpu") -> dict[str, float]:
+    """Rough cost of running ``n_cells`` cells of ``spec`` (``rollouts`` in all, default
+    one per cell) on ``n_devices`` devices of ``platform``: ``cells``, ``rollouts``,
+    ``steps`` (LIPM ticks or physics steps), ``seconds`` (from :data:`STEP_RATES`) and
+    ``host_bytes`` (the records kept in memory, 8 bytes per field and cell)."""
+    rollouts = n_cells if rollouts is None else rollouts
+    cfg = spec.config
+    per = (cfg.duration / cfg.timestep) if spec.plant == "mjx" else cfg.n_steps
+    rate = STEP_RATES[(spec.plant, "cpu" if platform == "cpu" else "accel")] * n_devices
+    steps = float(rollouts) * per
+    return dict(cells=n_cells, rollouts=rollouts, steps=steps, seconds=steps / rate,
+                host_bytes=8.0 * n_cells * (len(record_fields(spec.plant)) + len(spec.axes) + 1))
+
+
+def _physical_memory() -> int | None:
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_size(spec: SweepSpec, grid: "Grid", what: str, *, rollouts: int | None = None,
+               max_cells: int | None = None, devices=None, progress: bool = False) -> str:
+    """Refuse a sweep larger than ``max_cells`` (default :data:`MAX_CELLS` of the plant) or
+    than this machine's memory, with its cell count and the memory and time it needs;
+    returns that estimate as a line (printed first when ``progress`` and it is large)."""
+    devs = _devices(devices)
+    n = grid.n_cells
+    e = estimate(spec, n, rollouts, len(devs), devs[0].platform)
+    line = (f"{what}: {n:,} cells ({' x '.join(f'{s:,}' for s in grid.shape) or '1'} over "
+            f"{', '.join(grid.dims) or 'no axes'}), {e['rollouts']:,} rollouts, about "
+            f"{_fmt_bytes(e['host_bytes'])} of records in memory and roughly "
+            f"{_fmt_seconds(e['seconds'])} on {len(devs)} {devs[0].platform} device(s)")
+    limit = MAX_CELLS[spec.plant] if max_cells is None else int(max_cells)
+    mem = _physical_memory()
+    if mem is not None and e["host_bytes"] > 0.8 * mem:
+        raise ConfigError(f"{line}: more than this machine's memory ({_fmt_bytes(mem)}) "
+                          f"holds; split the sweep over smaller specs (fewer axis values)")
+    if n > limit:
+        raise ConfigError(
+            f"{line}: above the {limit:,}-cell limit for unconfirmed {spec.plant} sweeps; "
+            f"to run it anyway pass max_cells={n} (CLI: --max-cells {n}), or shrink the axes")
+    if progress and (n >= ESTIMATE_CELLS or e["seconds"] >= ESTIMATE_SECONDS):
+        print(f"estimate: {line}", flush=True)
+    return line
+
+
 def _chunk_path(out: Path, k: int) -> Path:
     return out / "chunks" / f"chunk_{k:05d}.npz"
 
@@ -1263,7 +1510,7 @@ def _chunk_path(out: Path, k: int) -> Path:
 def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | None = None,
               devices=None, max_chunks: int | None = None,
               on_chunk: Callable[[int, np.ndarray], None] | None = None,
-              progress: bool = True):
+              progress: bool = True, max_cells: int | None = None):
     """Run every cell of ``spec``'s axes and return the results as an xarray Dataset.
 
     Args:
@@ -1277,6 +1524,9 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
         max_chunks: stop after running this many chunks (raises SweepInterrupted).
         on_chunk: called as ``on_chunk(k, cells)`` after chunk ``k`` is on disk.
         progress: show a tqdm bar (cells done, cells/s, time left) on stderr.
+        max_cells: run a sweep of more cells than :data:`MAX_CELLS` (10^7 LIPM, 10^5
+            MJX) allows unconfirmed; larger ones are refused with an estimate
+            (:func:`check_size`) before anything is built.
 
     Several hosts (after :func:`capjax.parallel.initialize_distributed`): every process
     calls this with the same spec and ``out``; each chunk is sharded over the devices of
@@ -1292,9 +1542,14 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
 
     from capjax import parallel, results
     from capjax.parallel import round_up
+    if not isinstance(spec, SweepSpec):
+        raise ArgumentError(f"run_sweep(spec=...) takes a SweepSpec, got {type(spec).__name__} "
+                        f"{spec!r}: load it first with capjax.load_spec(...)")
     if not spec.axes:
         raise ConfigError(f"spec {spec.name!r} has no [axes]: nothing to sweep")
     grid = spec.grid()
+    check_size(spec, grid, f"sweep {spec.name!r}", max_cells=max_cells, devices=devices,
+               progress=progress and parallel.is_writer())
     devs = _devices(devices)
     n = grid.n_cells
     fields = tuple(record_fields(spec.plant))
@@ -1399,7 +1654,8 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
 # ---- boundary (bisection) -----------------------------------------------------------------
 
 def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
-                 progress: bool = True, exact_chunk: bool = False):
+                 progress: bool = True, exact_chunk: bool = False,
+                 max_cells: int | None = None):
     """Largest recoverable push of every cell of ``spec.boundary.axes`` by bisection.
 
     Every iteration runs all cells at once (the same compiled chunk shape every time):
@@ -1413,15 +1669,21 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     ``falls_at_low``, ``diverged``, and the timing attributes. ``exact_chunk``: use
     ``chunk`` as given (padding) instead of capping it at the cell count, e.g. to reuse
     the executable a sweep of the same config (LipmConfig, or robot and MjxConfig) compiled.
+    ``max_cells``: as :func:`run_sweep`'s (the limit counts cells, not rollouts).
     """
     t_call = time.perf_counter()
     from tqdm.auto import tqdm
 
     from capjax import results
+    if not isinstance(spec, SweepSpec):
+        raise ArgumentError(f"run_boundary(spec=...) takes a SweepSpec, got {type(spec).__name__} "
+                        f"{spec!r}: load it first with capjax.load_spec(...)")
     b = spec.boundary
     if b is None:
         raise ConfigError(f"spec {spec.name!r} has no [boundary] table")
     grid = spec.boundary_grid()
+    check_size(spec, grid, f"boundary {spec.name!r}", rollouts=grid.n_cells * (b.n_iter + 2),
+               max_cells=max_cells, devices=devices, progress=progress)
     devs = _devices(devices)
     n = grid.n_cells
     if exact_chunk and chunk is not None:

@@ -89,7 +89,8 @@ def test_random_axes_use_the_seed_and_share_the_sample_dimension():
 
 def test_phase_maps_to_onset_per_support_and_step():
     raw = tiny_raw(axes={"phase": {"values": [0.0, 0.5]}, "support": {"values": ["right", "left"]},
-                         "step": {"values": [0, 1]}, "impulse": {"values": [10.0]}})
+                         "step": {"values": [0, 1]}, "impulse": {"values": [10.0]}},
+                   simulation={**SIM, "duration": 6.0})  # the latest onset, 4.68 s, is in it
     s = sweep.load_spec(raw)
     g = s.grid()
     _, push = g.inputs(np.arange(g.n_cells))

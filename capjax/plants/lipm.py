@@ -17,16 +17,21 @@ so that its numbers stay finite; the records are those at that moment.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from capjax import controller as ctl, gait as gait_lib, lipm, momentum
+from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
 from capjax._struct import pytree_dataclass
-from capjax.errors import ConfigError
+from capjax.errors import ArgumentError, ConfigError, ConfigWarning
 from capjax.footguided import project_to_box, sole_box
 from capjax.push import push_force
+
+
+#: A control period above this (s) is legal but warned about (the paper's is 5 ms).
+MAX_QUIET_DT = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,10 +56,23 @@ class LipmConfig:
         for name, lo in (("dt", 1e-5), ("duration", 0.0), ("standing_time", 0.0),
                          ("fall_distance", 0.0)):
             v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise ConfigError(f"LipmConfig.{name} = {v!r} must be a number (s or m)")
             if not (np.isfinite(v) and v > lo):
                 raise ConfigError(f"LipmConfig.{name} = {v!r} must be finite and > {lo:g}")
         if self.dtype not in ("float32", "float64"):
             raise ConfigError(f"LipmConfig.dtype = {self.dtype!r} must be 'float32' or 'float64'")
+        if self.n_steps < 1:  # else the scan has no tick and every record keeps its initial value
+            raise ConfigError(f"LipmConfig.dt = {self.dt:g} s must be at most LipmConfig.duration"
+                              f" = {self.duration:g} s (the rollout would have no tick)")
+        if self.dt > MAX_QUIET_DT:
+            warnings.warn(f"LipmConfig.dt = {self.dt:g} s is coarser than {MAX_QUIET_DT:g} s: "
+                          f"step timing and fall detection resolve to whole ticks",
+                          ConfigWarning, stacklevel=3)
+        if self.standing_time >= self.duration:
+            warnings.warn(f"LipmConfig.standing_time = {self.standing_time:g} s is not shorter "
+                          f"than LipmConfig.duration = {self.duration:g} s: the robot never "
+                          f"takes a step", ConfigWarning, stacklevel=3)
 
     @property
     def n_steps(self) -> int:
@@ -180,8 +198,10 @@ def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
     with ``config`` static, ``jax.grad`` of ``Record.margin`` w.r.t. float parameters.
     Validation of concrete inputs happens here (it is skipped for traced values).
     """
+    _check_args("simulate", params, gait, push, config)
     params.validate(gait)
     push.validate()
+    _check_onset("push", push, config)
     dtype = jnp.dtype(config.dtype)
     params, gait, push = _cast(params, dtype), _cast(gait, dtype), _cast(push, dtype)
     dt = jnp.asarray(config.dt, dtype)
@@ -235,10 +255,66 @@ def simulate_batch(params, gait, pushes, config: LipmConfig = LipmConfig(), para
     that are batched alongside the pushes (MJX's in_axes pattern), e.g.
     ``batch_axes(params, "stride_limits.forward")``.
     """
+    _check_args("simulate_batch", params, gait, pushes, config, push_name="pushes")
     params.validate(gait)
     pushes.validate()
+    _check_onset("pushes", pushes, config)
+    _check_batch(params, pushes, params_axes)
     fn = lambda p, q: simulate(p, gait, q, config)
     return jax.vmap(fn, in_axes=(params_axes, 0))(params, pushes)
+
+
+def _check_args(fn: str, params, gait, push, config, push_name: str = "push") -> None:
+    """Each argument of the kind its position takes (swapped or missing arguments would
+    fail deep inside JAX with no argument named)."""
+    from capjax.params import ControllerParams, GaitParams, Push
+    for arg, value, kind in (("params", params, ControllerParams), ("gait", gait, GaitParams),
+                             (push_name, push, Push), ("config", config, LipmConfig)):
+        if not isinstance(value, kind):
+            raise ArgumentError(f"{fn}({arg}=...) takes a capjax.{kind.__name__}, got "
+                                f"{type(value).__name__}"
+                                + (" (arguments in the wrong order? the order is params, "
+                                   f"gait, {push_name}, config)"
+                                   if isinstance(value, (ControllerParams, GaitParams, Push,
+                                                         LipmConfig)) else ""))
+
+
+def _check_onset(name: str, push, config: LipmConfig) -> None:
+    """A push that starts after the rollout ends is never applied: every such rollout
+    would read as "recovered"."""
+    v = prm._concrete(push.onset)
+    if v is not None and np.any(v >= config.duration):
+        raise ConfigError(f"{name}.onset = {float(np.max(v)):g} s must be before the end of "
+                          f"the rollout (LipmConfig.duration = {config.duration:g} s)")
+
+
+def _check_batch(params, pushes, params_axes) -> None:
+    """Every batched leaf (all of ``pushes``', ``params``' where ``params_axes`` is 0) an
+    array of one common leading length, named when not (vmap's error names none)."""
+    sizes = {}
+    for f in dataclasses.fields(pushes):
+        sizes[f"pushes.{f.name}"] = jnp.shape(getattr(pushes, f.name))
+    if isinstance(params_axes, int):  # an in_axes prefix: every leaf
+        params_axes = jax.tree_util.tree_map(lambda _: params_axes, params)
+    if params_axes is not None:
+        flat, _ = jax.tree_util.tree_flatten_with_path(params)
+        axes = jax.tree_util.tree_leaves(params_axes, is_leaf=lambda x: x is None)
+        if len(axes) == len(flat):
+            for (path, leaf), ax in zip(flat, axes):
+                if ax == 0:
+                    sizes["params" + jax.tree_util.keystr(path).replace("'", "")
+                          .replace("[", ".").replace("]", "")] = jnp.shape(leaf)
+    scalars = [k for k, s in sizes.items() if len(s) == 0]
+    if scalars:
+        raise ArgumentError(f"simulate_batch maps every batched leaf over its first axis, but "
+                            f"{', '.join(scalars)} {'is a scalar' if len(scalars) == 1 else 'are scalars'}"
+                            f": give arrays of one length "
+                            f"(e.g. np.full(n, value)), or call simulate for one push")
+    lengths = {k: s[0] for k, s in sizes.items()}
+    if len(set(lengths.values())) > 1:
+        shown = ", ".join(f"{k} has {n}" for k, n in lengths.items())
+        raise ArgumentError(f"simulate_batch: batched leaves differ in length ({shown}); "
+                            f"they must all have the same leading length")
 
 
 def batch_axes(tree, *paths):

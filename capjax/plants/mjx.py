@@ -166,12 +166,39 @@ class MjxConfig:
     record_trajectory: bool = False
 
     def __post_init__(self):
-        if self.decimation < 1:
-            raise ConfigError(f"MjxConfig.decimation = {self.decimation} must be >= 1")
-        if not self.duration > 0:
-            raise ConfigError(f"MjxConfig.duration = {self.duration} must be > 0")
-        if self.scan_unroll < 1:
-            raise ConfigError(f"MjxConfig.scan_unroll = {self.scan_unroll} must be >= 1")
+        import warnings
+
+        from capjax.errors import ConfigWarning
+        for f in dataclasses.fields(self):  # numbers where numbers belong (no raw TypeError)
+            v = getattr(self, f.name)
+            if f.type in ("float", "float | None", "int") and not (
+                    v is None and f.type == "float | None") and (
+                    isinstance(v, bool) or not isinstance(v, (int, float, np.number))):
+                raise ConfigError(f"MjxConfig.{f.name} = {v!r} must be a number")
+            if f.type == "int" and int(v) != v:
+                raise ConfigError(f"MjxConfig.{f.name} = {v!r} must be an integer")
+        for k in ("decimation", "ik_iterations", "scan_unroll"):
+            if getattr(self, k) < 1:
+                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be an integer >= 1")
+        if not (np.isfinite(self.duration) and self.duration > 0):
+            raise ConfigError(f"MjxConfig.duration = {self.duration} s must be finite and > 0")
+        if not (np.isfinite(self.standing_time) and self.standing_time >= 0):
+            raise ConfigError(f"MjxConfig.standing_time = {self.standing_time} s must be finite "
+                              f"and >= 0")
+        if self.standing_time >= self.duration:
+            warnings.warn(f"MjxConfig.standing_time = {self.standing_time:g} s is not shorter "
+                          f"than MjxConfig.duration = {self.duration:g} s: the robot never "
+                          f"takes a step", ConfigWarning, stacklevel=3)
+        if not (np.isfinite(self.fall_com_ratio) and 0.0 < self.fall_com_ratio < 1.0):
+            # at >= 1 the COG is "below" the threshold from the first tick: every cell falls
+            raise ConfigError(f"MjxConfig.fall_com_ratio = {self.fall_com_ratio} must be in "
+                              f"(0, 1) (fraction of the nominal COG height)")
+        if not (np.isfinite(self.swing_height) and 0.0 < self.swing_height <= 0.5):
+            raise ConfigError(f"MjxConfig.swing_height = {self.swing_height} m must be finite "
+                              f"and in (0, 0.5] m")
+        if not (np.isfinite(self.swing_gain) and self.swing_gain > 0.0):
+            raise ConfigError(f"MjxConfig.swing_gain = {self.swing_gain} 1/s must be finite "
+                              f"and > 0")
         for p_ in self.am_probe:
             if len(p_) != 4 or not p_[1] > p_[0]:
                 raise ConfigError(f"MjxConfig.am_probe entry {p_!r} must be (t_start, t_end, "
@@ -193,7 +220,7 @@ class MjxConfig:
                 raise ConfigError(f"MjxConfig.{k} = {v} must be finite and >= 0")
         for k in ROBOT_LOOP_DEFAULTS:
             v = getattr(self, k)
-            if v is not None and not v >= 0.0:
+            if v is not None and not (np.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
 
     def for_robot(self, robot) -> "MjxConfig":
