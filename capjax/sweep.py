@@ -74,6 +74,14 @@ Running again with the same out dir and spec resumes where it stopped. Host I/O 
 outside jitted code. An MJX compilation costs about a minute on a 2-core CPU, so keep one
 chunk size per study (the CLI runs the bisection on the sweep's executable).
 
+Checks before anything runs: :func:`load_spec` checks every value against its range (a
+push that starts after the rollout ends, a ``dt`` longer than the rollout, a direction
+outside [-360, 360] deg, ... are errors naming the key), from the axes' bounds (a range or
+random axis is never built to be checked; see :meth:`Grid.validate`). :func:`run_sweep`
+and :func:`run_boundary` refuse more than :data:`MAX_CELLS` cells (10^7 LIPM, 10^5 MJX)
+unless ``max_cells`` (CLI ``--max-cells``) confirms them, with the cell count and the
+memory and time they need (:func:`check_size`).
+
 Chunk size: ``--chunk``, else on a CPU 1024 LIPM / 32 MJX cells, and on an accelerator
 every cell up to 262,144 LIPM / 16,384 MJX, shrunk until the compiled program takes at
 most 75 % of the device memory (:func:`choose_chunk`, which says what it chose).
@@ -116,8 +124,8 @@ from capjax.params import ControllerParams, GaitParams, Push, Strategies
 
 __all__ = [
     "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
-    "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec", "SweepInterrupted",
-    "default_spec", "find_boundary", "load_spec", "param_paths", "record_fields",
+    "MAX_CELLS", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec",
+    "SweepInterrupted", "check_size", "default_spec", "estimate", "find_boundary", "load_spec", "param_paths", "record_fields",
     "run_boundary", "run_sweep", "strategies_for",
 ]
 
