@@ -376,12 +376,16 @@ def _grid_index(dim: str, text: str, coord: np.ndarray, units: str) -> int:
         raise ConfigError(f"--cell {dim}={text!r} is not a number: {span}") from None
     if not np.isfinite(x):
         raise ConfigError(f"--cell {dim}={text!r} is not a finite number: {span}")
-    scale = max(float(np.max(np.abs(coord))), 1.0)
-    hits = np.nonzero(np.abs(coord - x) <= 1e-9 * scale)[0]
+    # round-off of a printed value (6 significant digits, as ``:g`` writes 1/6), and never
+    # so loose that two grid values could match
+    tol = 1e-6 * max(float(np.max(np.abs(coord))), 1.0)
+    if len(coord) > 1:
+        tol = min(tol, 1e-3 * float(np.min(np.diff(np.sort(coord)))))
+    hits = np.nonzero(np.abs(coord - x) <= tol)[0]
     if len(hits):
         return int(hits[0])
     order = np.argsort(np.abs(coord - x), kind="stable")[:2]
-    near = " or ".join(f"{coord[i]:g} (#{i})" for i in sorted(order, key=lambda i: coord[i]))
+    near = " or ".join(f"{coord[i]:.10g} (#{i})" for i in sorted(order, key=lambda i: coord[i]))
     where = "outside" if not coord.min() <= x <= coord.max() else "inside"
     raise ConfigError(f"--cell {dim}={x:g}{u} is not a grid value ({where} the grid: {span}); "
                       f"nearest: {near}")

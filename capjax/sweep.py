@@ -125,8 +125,9 @@ from capjax.params import ControllerParams, GaitParams, Push, Strategies
 __all__ = [
     "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
     "MAX_CELLS", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec",
-    "SweepInterrupted", "check_size", "default_spec", "estimate", "find_boundary", "load_spec", "param_paths", "record_fields",
-    "run_boundary", "run_sweep", "strategies_for",
+    "SweepInterrupted", "check_size", "default_spec", "estimate", "find_boundary",
+    "load_spec", "param_paths", "record_fields", "run_boundary", "run_sweep",
+    "strategies_for",
 ]
 
 # ---- vocabulary ---------------------------------------------------------------------------
@@ -337,8 +338,13 @@ class Axis:
         g.bit_generator.state = state
         return g.uniform(low, high, num)
 
-    @functools.cached_property
+    @property
     def array(self) -> np.ndarray:
+        """The values as a new array (object for categorical axes)."""
+        return self._array.copy()
+
+    @functools.cached_property
+    def _array(self) -> np.ndarray:  # built once: take() reads it for every chunk
         if self.name in ("support", "strategy_set"):
             return np.array(self.values, dtype=object)
         if self.name == "step":
@@ -356,7 +362,7 @@ class Axis:
             i = np.asarray(idx, np.int64)
             v = np.where(i == num - 1, b, i.astype(np.float64) * ((b - a) / (num - 1)) + a)
             return np.round(v, 12)
-        return self.array[idx]
+        return self._array[idx]
 
 
 def _num(where: str, v, integer=False):
@@ -488,8 +494,8 @@ def _check_axis_range(a: Axis, where: str) -> None:
     checks = {"magnitude": (0, "N"), "impulse": (0, "N s"), "onset": (0, "s"),
               "height": (0, "m"), "step": (0, "")}
     if a.name in checks and lo < 0:
-        _, u = checks[a.name]
-        raise ConfigError(f"{w}: {lo:g} {u} is negative: {a.name} must be >= 0 {u}".replace("  ", " "))
+        u = f" {checks[a.name][1]}" if checks[a.name][1] else ""
+        raise ConfigError(f"{w}: {lo:g}{u} is negative: {a.name} must be >= 0{u}")
     if a.name == "duration" and lo <= 0:
         raise ConfigError(f"{w}: {lo:g} s must be > 0 s (a push of no duration never happens)")
     if a.name == "phase" and (lo < 0 or hi > 1):
@@ -703,8 +709,8 @@ def _build_spec(raw: dict) -> SweepSpec:
             if k in sim:
                 sim[k] = _num(f"simulation.{k}", sim[k])
                 if not sim[k] > 0:
-                    raise ConfigError(f"simulation.{k} = {sim[k]:g} {'m' if k == 'fall_distance' else 's'}"
-                                      f" must be > 0")
+                    u = "m" if k == "fall_distance" else "s"
+                    raise ConfigError(f"simulation.{k} = {sim[k]:g} {u} must be > 0")
         with _spec_names("LipmConfig."):
             config = LipmConfig(**sim)
         base_params, base_gait = ControllerParams(), GaitParams()

@@ -224,6 +224,9 @@ def test_render_cell_takes_grid_values_to_round_off(results_nc):
     _, _, push = render.cell_inputs(results_nc, {"impulse": "10", "direction": "172.5"})
     assert float(push.magnitude) * float(push.duration) == pytest.approx(10.0)
     assert np.rad2deg(float(push.direction)) == pytest.approx(172.5)
-    # a printout's rounding of a grid value (0.1 steps have no exact binary form)
-    _, _, push = render.cell_inputs(results_nc, {"impulse": "5.0000000001", "direction": "-165"})
+    # a grid value as a printout rounds it (6 significant digits) matches; a value between
+    # two grid values does not
+    _, _, push = render.cell_inputs(results_nc, {"impulse": "5.000001", "direction": "-165"})
     assert np.rad2deg(float(push.direction)) == pytest.approx(-165.0)
+    with pytest.raises(ConfigError, match="nearest: 5 "):
+        render.cell_inputs(results_nc, {"impulse": "5.01", "direction": "-165"})
