@@ -1772,7 +1772,8 @@ def find_boundary(directions: Sequence[float] = tuple(range(-180, 180, 15)),
                   height: float = 1.0, params: Mapping | None = None,
                   gait: Mapping | None = None, simulation: Mapping | None = None,
                   robot: str = "chidori", plant: str = "lipm", chunk: int | None = None,
-                  devices=None, progress: bool = False, exact_chunk: bool = False):
+                  devices=None, progress: bool = False, exact_chunk: bool = False,
+                  max_cells: int | None = None):
     """Largest recoverable impulse (N s; or magnitude, N) per direction (deg) x phase
     (fraction of single support) x support side [x strategy set], to ``tol``.
 
@@ -1792,4 +1793,4 @@ def find_boundary(directions: Sequence[float] = tuple(range(-180, 180, 15)),
            "boundary": {"over": over, "low": float(low), "high": float(high),
                         "tol": float(tol), "axes": axes}}
     return run_boundary(load_spec(raw), chunk=chunk, devices=devices, progress=progress,
-                        exact_chunk=exact_chunk)
+                        exact_chunk=exact_chunk, max_cells=max_cells)
