@@ -114,6 +114,10 @@ def controller_step(params, gait, state, obs, dt):
     desired = stepping.modify_landing_position(cp_s, target - x_sup, remaining, ramp, w, zlo, zhi)
     dcmp_ss = momentum.cmp_offset_for_shortage((target - x_sup) - desired, remaining, w)
     am_on = _on(st.angular_momentum) & (~fall_mode)
+    # (low-passed over am_request_time in single support, from the value held in DS;
+    # a = 1 when it is 0: the paper's unfiltered request)
+    a = dt / (params.am_request_time + dt)
+    dcmp_ss = state.dcmp_hold + a * (dcmp_ss - state.dcmp_hold)
     dcmp_cmd = jnp.where(am_on, jnp.where(in_ds, state.dcmp_hold, dcmp_ss), 0.0)
     dcmp, am_sat = momentum.limit_cmp_offset(dcmp_cmd, obs.theta, obs.theta_dot, params, dt)
     # With the strategy off (or in fall mode) no torque is asked for at all: a measured

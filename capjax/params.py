@@ -152,6 +152,13 @@ class ControllerParams:
     detect_time: a fall is detected once the armed capturability margin has stayed negative
     this long (s; whole control ticks, to the nearest tick); 0 detects on the first such
     tick. Filters single-tick dips (transitions, a noisy measured posture).
+    am_request_time: time constant (s) of a first-order low-pass on the angular-momentum
+    request (Eq. 32-34's CMP offset, before the posture limit); 0 (default, the paper)
+    passes it unfiltered. On a full body the measured capture point moves with the upper
+    body that the request itself rotates, and the shortage's high gain near touchdown turns
+    that into a request switching between +-cmp_limit every few ticks, which no servo
+    realises. A setting to study that: on CHIDORI 0.05 s smoothed the request but did not
+    raise the measured tracking gain nor the recovered region, so the default stays 0.
     """
 
     mass: float = 67.0
@@ -167,6 +174,7 @@ class ControllerParams:
     am_return: float = 3.0
     fall_arm_ratio: float = 0.9
     detect_time: float = 0.03
+    am_request_time: float = 0.0
     strategies: Strategies = dataclasses.field(default_factory=Strategies)
 
     def validate(self, gait: "GaitParams | None" = None) -> "ControllerParams":
@@ -188,6 +196,8 @@ class ControllerParams:
                lo_open=True)
         _check("ControllerParams", "detect_time", self.detect_time, 0.0, None,
                hint=" (s the armed margin must stay negative before a fall is detected)")
+        _check("ControllerParams", "am_request_time", self.am_request_time, 0.0, None,
+               hint=" (s; 0: no filter)")
         self.strategies.validate()
         if gait is not None:
             gait.validate()

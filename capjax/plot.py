@@ -399,11 +399,19 @@ def plot_heatmaps(ds: xr.Dataset, out_dir, formats=FORMATS) -> list[Path]:
     lim = max(float(lim), 1e-3)
 
     def draw_margin(ax, xe, ye, z):
+        # A diverged cell has no margin: it shows the diverged colour, not the white of
+        # margin 0 in the diverging colour map.
+        ax.set_facecolor(DIVERGED_COLOR)
         return ax.pcolormesh(xe, ye, z, cmap="RdBu", vmin=-lim, vmax=lim, shading="flat")
+
+    n_div = int(ds["diverged"].astype(bool).sum())
 
     def cbar_margin(fig, axs, m):
         cb = fig.colorbar(m, ax=axs[0].tolist(), fraction=0.04, pad=0.02, extend="both")
         cb.set_label("min. capturability margin (cm)\n< 0: not capturable")
+        if n_div:
+            fig.legend(handles=[Patch(color=DIVERGED_COLOR, label=f"diverged ({n_div}, excluded)")],
+                       loc="lower right", fontsize=8)
 
     paths = _plane_figure(ds, margin, draw_margin, out_dir / "heatmap_margin",
                           "Capturability margin", formats, cbar_margin)

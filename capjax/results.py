@@ -16,7 +16,9 @@ round-trips exactly.
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import os
+import platform
 import subprocess
 from collections.abc import Mapping
 from importlib import metadata
@@ -84,6 +86,31 @@ def _device_string(devices) -> str:
     return f"{d.platform} {kind} x{len(devices)}".replace("  ", " ")
 
 
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return f"{line.split(':', 1)[1].strip()} x{os.cpu_count()}"
+    except OSError:
+        pass
+    return f"{platform.processor() or platform.machine()} x{os.cpu_count()}"
+
+
+def _robot_hash(robot: str) -> str:
+    """sha256 of the robot's spec.toml and every file of its MJCF directory (the model a
+    full-body result was computed on)."""
+    try:
+        from capjax import robots
+        spec = robots.resolve_robot(robot)
+    except Exception:  # noqa: BLE001 - provenance must not fail a finished sweep
+        return "unknown"
+    h = hashlib.sha256()
+    for f in sorted(p for p in Path(spec).parent.rglob("*") if p.is_file()):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def provenance(spec, timing: Mapping, devices=None) -> dict:
     """netCDF-safe attributes: spec text, versions, git revision, device, seed, timing."""
     import capjax
@@ -108,6 +135,12 @@ def provenance(spec, timing: Mapping, devices=None) -> dict:
         "numpy_version": _version("numpy"),
         "mujoco_version": _version("mujoco"),
         "xarray_version": _version("xarray"),
+        "h5netcdf_version": _version("h5netcdf"),
+        "mujoco_mjx_version": _version("mujoco-mjx"),
+        "python_version": platform.python_version(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "host_cpu": _cpu_model(),
+        **({"robot_model_sha256": _robot_hash(spec.robot)} if spec.plant == "mjx" else {}),
         "git_revision": build["revision"],
         # the study and the package sources: what a rerun compares before reusing a file
         "study": sweep.study_hash(spec),
@@ -287,7 +320,9 @@ def aggregate(data, dims=None) -> xr.Dataset:
     ``detection_rate``, ``false_alarm_rate`` (detections among recovered rollouts),
     ``missed_fall_rate`` (undetected among falls), ``mean_lead_time`` (s, over detected
     falls), and ``mean_<field>`` for margin, step_shift, time_shortened, time_extended,
-    cmp_offset, zmp_saturation, theta_max (units of the field).
+    cmp_offset, zmp_saturation, theta_max (units of the field) over the *recovered*
+    rollouts: after a fall these fields grow without bound (a runaway capture point's
+    margin reaches kilometres), so a mean that took falls in would say nothing.
     """
     ds = _as_dataset(data)
     valid = ~ds["diverged"].astype(bool)
@@ -313,13 +348,14 @@ def aggregate(data, dims=None) -> xr.Dataset:
     for k in ("margin", "step_shift", "time_shortened", "time_extended", "cmp_offset",
               "zmp_saturation", "theta_max"):
         if k in ds:
-            out[f"mean_{k}"] = ds[k].where(valid).mean(dims, skipna=True)
+            out[f"mean_{k}"] = ds[k].where(valid & ~fell).mean(dims, skipna=True)
     agg = xr.Dataset(out)
     for k, v in agg.items():
         src = k.removeprefix("mean_")
         if src in ds and "units" in ds[src].attrs:
             v.attrs["units"] = ds[src].attrs["units"]
-    agg.attrs["note"] = "diverged rollouts excluded"
+    agg.attrs["note"] = ("diverged rollouts excluded; mean_<field> over recovered rollouts "
+                         "(mean_lead_time over detected falls)")
     return agg
 
 

@@ -189,7 +189,7 @@ MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
     "t_touch": ("s", "first time a non-foot geom touched the floor (NaN: never)"),
     "detect_to_touch": ("s", "t_touch - t_detect (NaN unless both happened)"),
     "zmp_error": ("m", "RMS distance of the measured from the generated ZMP in single support"),
-    "slip": ("m", "largest horizontal drift of a support sole while it supports"),
+    "slip": ("m", "largest horizontal drift of a support sole's least-moving contact point while it supports"),
     "forward_distance": ("m", "final COG x"),
     "fall_posture_error": ("rad", "largest |joint - fall posture| at the end"),
     "ang_mom_max": ("N m s", "largest horizontal measured centroidal angular momentum"),
@@ -202,8 +202,8 @@ MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
                            "old support sole"),
 }
 _MJX_DOCS = {
-    "fell": "fall (a non-foot geom touched the floor, or the COG sank below fall_com_ratio "
-            "of its nominal height)",
+    "fell": "fall (a non-foot geom touched the floor, the COG sank below fall_com_ratio "
+            "of its nominal height, or the torso tilted past fall_tilt)",
     "theta_max": "largest measured root tilt",
 }
 
@@ -222,7 +222,7 @@ _PARAM_UNITS = {
     "mass": "kg", "com_height": "m", "t_min": "s", "t_mgn": "s", "t_max": "s",
     "theta_lim": "rad", "am_inertia": "kg m^2", "cmp_limit": "m", "am_return": "rad/s",
     "fall_arm_ratio": "1",
-    "detect_time": "s", "sole": "m", "stride_limits": "m", "strategies": "1",
+    "detect_time": "s", "am_request_time": "s", "sole": "m", "stride_limits": "m", "strategies": "1",
 }
 
 _TOP_KEYS = ("name", "description", "robot", "plant", "seed", "simulation", "gait",
@@ -887,7 +887,8 @@ def _mjx_setup(robot: str, table):
     if "fall_distance" in sim:
         raise ConfigError("simulation.fall_distance is a setting of plant 'lipm': with plant "
                           "'mjx' a fall is a non-foot geom touching the floor or the COG "
-                          "below simulation.fall_com_ratio (default 0.3) of its height")
+                          "below simulation.fall_com_ratio (default 0.3) of its height or the "
+                          "torso tilted past simulation.fall_tilt (default 1 rad)")
     if sim.pop("dtype", "float32") != "float32":
         raise ConfigError("simulation.dtype: plant 'mjx' runs in float32 only; drop the key")
     if "dt" in sim:
@@ -1902,11 +1903,18 @@ def run_sweep(spec: SweepSpec, out: str | Path | None = None, *, chunk: int | No
     """
     if max_chunks is not None and int(max_chunks) < 0:
         raise ConfigError(f"max_chunks = {max_chunks} must be >= 0 (--max-chunks N)")
+    if not isinstance(spec, SweepSpec):
+        raise ArgumentError(f"run_sweep(spec=...) takes a SweepSpec, got {type(spec).__name__} "
+                            f"{spec!r}: load it first with capjax.load_spec(...)")
+    if not spec.axes:
+        raise ConfigError(f"spec {spec.name!r} has no [axes]: nothing to sweep")
+    # (before the out directory is made or locked: a refused sweep leaves nothing behind)
+    check_size(spec, spec.grid(), f"sweep {spec.name!r}", max_cells=max_cells, devices=devices,
+               progress=progress and _is_writer())
     writer_out = out is not None and _is_writer()
     lock = out_dir_lock(out) if writer_out else contextlib.nullcontext()
     with lock, _sigint.Deferred():
-        return _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force,
-                          max_cells)
+        return _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
 
 
 def _is_writer() -> bool:
@@ -1914,20 +1922,13 @@ def _is_writer() -> bool:
     return parallel.is_writer()
 
 
-def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force, max_cells):
+def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force):
     t_call = time.perf_counter()
     from tqdm.auto import tqdm
 
     from capjax import parallel, results
     from capjax.parallel import round_up
-    if not isinstance(spec, SweepSpec):
-        raise ArgumentError(f"run_sweep(spec=...) takes a SweepSpec, got {type(spec).__name__} "
-                        f"{spec!r}: load it first with capjax.load_spec(...)")
-    if not spec.axes:
-        raise ConfigError(f"spec {spec.name!r} has no [axes]: nothing to sweep")
     grid = spec.grid()
-    check_size(spec, grid, f"sweep {spec.name!r}", max_cells=max_cells, devices=devices,
-               progress=progress and parallel.is_writer())
     devs = _devices(devices)
     n = grid.n_cells
     fields = tuple(record_fields(spec.plant))

@@ -13,9 +13,11 @@ Reads (or runs) two full-body sweeps and prints, from their per-rollout records:
   the old support's unloading after the planned lift-off (``liftoff_delay``), and the
   largest support-sole slip on every recovered push;
 - fall detection, on the ablation's "full" set and on the default study (``capjax sweep``):
-  missed falls, false alarms among recovered pushes, lead times.
+  missed falls, false alarms among recovered pushes, lead times;
+- with ``--jaxon``: JAXON's 500 N pushes (``jaxon_500n_phases.toml``), recovered cells with
+  and without the angular-momentum strategy.
 
-    python studies/fullbody_fidelity.py [--ablation DIR] [--default DIR]
+    python studies/fullbody_fidelity.py [--ablation DIR] [--default DIR] [--jaxon DIR]
 
 A directory without ``results.nc`` is filled by running its spec first (the ablation:
 260 five-second rollouts, about 3 minutes on a 2-core CPU; the default study about 2).
@@ -106,28 +108,68 @@ def fidelity_report(ds, label):
     _stats("AM correlation, cells with AM use", ds["am_corr"].values[used], "")
 
 
-def detection_report(ds, label):
-    fell = ds["fell"].values | ds["diverged"].values
+def detection_report(ds, label, without=None):
+    """Missed falls, false alarms and lead times of the detector in ``ds``.
+
+    without: the same pushes with the same strategies but no detection (the ablation's
+    "momentum" set for its "full" set). With the fall motion on, a detection ends walking
+    (the robot crouches), so whether that push would have been recovered is read from
+    ``without``: a false alarm is a detection of a push that ``without`` recovers, a missed
+    fall one that ``without`` falls from and ``ds`` never detects.
+    """
     det = ds["detected"].values
+    src = ds if without is None else without
+    fell = src["fell"].values | src["diverged"].values
     rec = ~fell
     false = det & rec
     print(f"\n## Fall detection, {label}\n")
+    if without is not None:
+        print("(falls and recoveries: the same pushes without detection)")
     print(f"- falls {int(fell.sum())}, missed (fell, never detected) {int((fell & ~det).sum())}")
     print(f"- false alarms: {int(false.sum())} of {int(rec.sum())} recovered pushes "
           f"({100.0 * false.sum() / max(rec.sum(), 1):.1f} %)")
-    lead = ds["lead_time"].values[fell & det]
+    if without is None:
+        lead = ds["lead_time"].values[fell & det]
+    else:  # detection in ds, fall time in the run without detection
+        lead = (src["t_fall"] - ds["t_detect"]).values[fell & det]
     _stats("lead time (fall - detection)", lead, "s")
+
+
+def jaxon_report(ds):
+    """JAXON's 500 N pushes: cells recovered with and without the AM strategy."""
+    am = "strategies.angular_momentum"
+    ok = ~(ds["fell"] | ds["diverged"])
+    print("\n## JAXON 500 N x 0.1 s: recovered cells, AM on / AM off\n")
+    print("| direction | phases | AM on | AM off | on-only phases | off-only phases |")
+    print("| ---: | ---: | ---: | ---: | --- | --- |")
+    tot = [0, 0]
+    for d in ds["direction"].values:
+        on = ok.sel(direction=d, **{am: 1.0}).values
+        off = ok.sel(direction=d, **{am: 0.0}).values
+        ph = ds["phase"].values
+        tot[0] += int(on.sum())
+        tot[1] += int(off.sum())
+        print(f"| {d:g} | {ph.size} | {int(on.sum())} | {int(off.sum())} | "
+              f"{', '.join(f'{p:g}' for p in ph[on & ~off]) or '-'} | "
+              f"{', '.join(f'{p:g}' for p in ph[off & ~on]) or '-'} |")
+    print(f"\nTotal: AM on {tot[0]}, AM off {tot[1]} of {ok.sizes['phase'] * ok.sizes['direction']}")
+    used = ds["cmp_offset"].sel(**{am: 1.0}).values > 0.005
+    _stats("JAXON AM gain, AM on, cells with AM use", ds["am_gain"].sel(**{am: 1.0}).values[used], "")
+    _stats("JAXON AM correlation", ds["am_corr"].sel(**{am: 1.0}).values[used], "")
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--ablation", type=Path, default=Path("results/fullbody_ablation"))
     ap.add_argument("--default", type=Path, default=Path("results/default"))
+    ap.add_argument("--jaxon", type=Path, default=None,
+                    help="a sweep of jaxon_500n_phases.toml (run if it has no results.nc)")
     a = ap.parse_args(argv)
     ab = _load(a.ablation, str(HERE / "fullbody_ablation.toml"))
     ablation_report(ab)
     fidelity_report(ab, "Ablation (all sets)")
-    detection_report(ab.sel(strategy_set="full"), "ablation, full set (fall motion on)")
+    detection_report(ab.sel(strategy_set="full"), "ablation, full set (fall motion on)",
+                     without=ab.sel(strategy_set="momentum"))
     de = _load(a.default, None)
     fidelity_report(de, "Default study")
     detection_report(de, "default study (detection only)")
@@ -137,6 +179,8 @@ def main(argv=None):
         reg.append((float(d), first_fall_boundary(de["impulse"].values, col)[0]))
     print("\n## Default study region (largest impulse below the first fall, N s)\n")
     print(", ".join(f"{d:g}: {b:g}" for d, b in reg))
+    if a.jaxon is not None:
+        jaxon_report(_load(a.jaxon, str(HERE / "jaxon_500n_phases.toml")))
 
 
 if __name__ == "__main__":

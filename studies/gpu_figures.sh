@@ -11,6 +11,8 @@
 #                                   # (MjxConfig.ik_linsolve) against LAPACK's; the profiles
 #                                   # with command buffers off
 #   bash studies/gpu_figures.sh 7   # what 5 left: 262,144 and the 'fit' row (2^19 on an H100)
+#   bash studies/gpu_figures.sh 8   # issue 18: ablation, default study, JAXON 500 N phases,
+#                                   # the fidelity report; loop vs bare (and vs ./oldtree)
 # Logs go to $OUT (or ./gpu_out). Needs the wheels of the device README in .whl/.
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -81,6 +83,21 @@ case "${1:-1}" in
   nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
   run 570 python3 studies/bench_mjx.py --batches 262144 fit --duration 0.5 --repeats 1 \
       --sweep-cells 0
+  ;;
+8)  # issue 18's full-body fidelity figures: the ablation, the default study and JAXON's
+    # 500 N pushes with the current controller, the fidelity report, and the closed loop's
+    # rate against bare MJX (old tree in ./oldtree, if carried, for the realised AM's cost)
+  nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
+  run 150 python3 -m capjax sweep studies/fullbody_ablation.toml --out "$OUT/ablation" --no-progress
+  run 120 python3 -m capjax sweep --out "$OUT/default" --no-progress
+  run 150 python3 -m capjax sweep studies/jaxon_500n_phases.toml --out "$OUT/jaxon_phases" --no-progress
+  run 60 python3 studies/fullbody_fidelity.py --ablation "$OUT/ablation" --default "$OUT/default" \
+      --jaxon "$OUT/jaxon_phases"
+  run 100 python3 -m capjax bench --plant mjx --batches 4096 --duration 0.5 --repeats 1 --sweep-cells 0
+  if [ -d oldtree ]; then
+    PYTHONPATH=/tmp/site:oldtree run 100 python3 -m capjax bench --plant mjx --batches 4096 \
+        --duration 0.5 --repeats 1 --sweep-cells 0
+  fi
   ;;
 esac
 log done

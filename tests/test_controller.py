@@ -201,3 +201,33 @@ def test_outcome_is_monotone_in_the_impulse(cases):
         row = "".join("F" if x else "." for x in f)
         assert f[-1] and not f[0], f"{deg} deg {side}: the range misses the boundary: {row}"
         assert np.all(np.diff(f.astype(int)) >= 0), f"{deg} deg {side}, from {lo} N s: {row}"
+
+
+def test_am_request_is_low_passed_over_am_request_time():
+    """The filtered request follows f_k = f_(k-1) + a (raw_k - f_(k-1)), a = dt/(tau+dt),
+    from the value held (0 here), with raw_k the unfiltered request of the same states;
+    tau = 0 is the paper's unfiltered request."""
+    from capjax import controller as ctl, gait as gl
+    p, g, dt = cj.ControllerParams(), cj.GaitParams(), 0.002
+    gs = gl.initial_state(g, 0.0, jnp.float64)
+    still = ctl.Observation(com=gs.feet[1], com_vel=jnp.zeros(2), theta=jnp.zeros(2),
+                            theta_dot=jnp.zeros(2))
+    gs, _ = ctl.controller_step(p, g, gs, still, dt)  # into right single support
+    assert not bool(gs.landed)
+    pushed = still.replace(com_vel=jnp.asarray([1.2, 0.3]))
+    step = jax.jit(ctl.controller_step, static_argnums=())
+    raw, filt = [], []
+    g0, g1 = gs, gs
+    tau = 0.05
+    pf = p.replace(am_request_time=tau)
+    for _ in range(30):
+        g0, c0 = step(p, g, g0, pushed, dt)
+        g1, c1 = step(pf, g, g1, pushed, dt)
+        raw.append(np.asarray(c0.dcmp_request))
+        filt.append(np.asarray(c1.dcmp_request))
+    a = dt / (tau + dt)
+    f = np.zeros(2)
+    for r, got in zip(raw, filt):
+        f = f + a * (r - f)
+        np.testing.assert_allclose(got, f, rtol=1e-9, atol=1e-12)
+    assert np.abs(raw[0]).max() > 0.05  # a real request (beyond cmp_limit), not a zero

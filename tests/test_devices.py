@@ -183,8 +183,9 @@ assert len(jax.devices()) == 2
 roll, worlds = bench.bare_rollout("chidori", 4, 2)
 with jax.enable_x64(False):
     bare = jax.jit(roll).lower(worlds).compile().as_text()
-spec = sweep.load_spec({"name": "c", "robot": "chidori", "simulation": {"duration": 0.5},
-                        "axes": {"impulse": {"values": [1.0, 2.0]}}})
+spec = sweep.load_spec({"name": "c", "robot": "chidori",
+                        "simulation": {"duration": 0.5, "standing_time": 0.2},
+                        "push": {"onset": 0.1}, "axes": {"impulse": {"values": [1.0, 2.0]}}})
 lipm = sweep.Runner(spec.config, 4).compiled.as_text()
 pat = r"\\b(all-reduce|all-gather|all-to-all|collective-permute|reduce-scatter)(-start)?\\("
 print(len(re.findall(pat, bare)), len(re.findall(pat, lipm)), bare.count(" while("))

@@ -32,10 +32,12 @@ def test_propagate_com_against_rk4():
     w = lipm.omega(0.7)
     z = 0.03
 
-    def f(s):
-        return jnp.array([s[1], w * w * (s[0] - z)])
+    w = float(w)
 
-    s = jnp.array([0.0, 0.2])
+    def f(s):  # (NumPy: 20,000 eager JAX dispatches took 90 s)
+        return np.array([s[1], w * w * (s[0] - z)])
+
+    s = np.array([0.0, 0.2])
     h = 1e-4
     for _ in range(5000):
         k1 = f(s); k2 = f(s + h / 2 * k1); k3 = f(s + h / 2 * k2); k4 = f(s + h * k3)

@@ -113,3 +113,20 @@ def test_outcome_polar_map_of_a_one_size_sweep(tmp_path):
     assert {p.stem for p in paths} == {"outcome_polar"}
     with pytest.raises(ValueError, match="onset' or 'phase"):
         plot.plot_outcome_polar(ds.isel(phase=0, drop=True), tmp_path / "x")
+
+
+def test_margin_heat_map_shows_diverged_cells_in_their_own_colour(tmp_path, monkeypatch):
+    """A diverged cell has no margin; it must not look like margin 0 (white in RdBu)."""
+    from matplotlib.colors import to_rgba
+    ds = synthetic({"impulse": {"start": 0.0, "stop": 90.0, "num": 31},
+                    "phase": {"start": 0.0, "stop": 1.0, "num": 11}})
+    assert int(ds["diverged"].sum()) > 0
+    figs = []
+    save = plot._save
+    monkeypatch.setattr(plot, "_save", lambda fig, stem, formats=plot.FORMATS:
+                        (figs.append((stem.name, fig)), save(fig, stem, formats))[1])
+    plot.plot_heatmaps(ds, tmp_path)
+    fig = dict(figs)["heatmap_margin"]
+    assert fig.axes[0].get_facecolor() == to_rgba(plot.DIVERGED_COLOR)
+    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert any(t.startswith(f"diverged ({int(ds['diverged'].sum())}") for t in labels)

@@ -284,7 +284,8 @@ def test_diverged_rollouts_are_excluded_from_aggregates():
     assert int(agg["n_valid"]) == 3 and int(agg["n_diverged"]) == 2
     assert float(agg["recovery_rate"]) == pytest.approx(2 / 3)
     assert float(agg["false_alarm_rate"]) == pytest.approx(1 / 2)
-    assert float(agg["mean_margin"]) == pytest.approx((0.1 - 0.2 + 0.05) / 3, rel=1e-6)
+    # (means over the recovered, valid rollouts: a fall's margin is unbounded)
+    assert float(agg["mean_margin"]) == pytest.approx((0.1 + 0.05) / 2, rel=1e-6)
     assert float(agg["mean_lead_time"]) == pytest.approx(0.3)
     # a Record works too, and the grid boundary skips diverged cells
     full = {k: rec.get(k, np.zeros(5, np.float32)) for k in sweep.RECORD_FIELDS}

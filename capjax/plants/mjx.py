@@ -28,8 +28,9 @@ and the root-orientation task yields to it (``am_weight_on``, ``am_root_weight``
 in over ``am_blend_in``); the root tilt stays within ``theta_lim`` through the IK's limit.
 The limiter that turns requests into feasible torque (braking, return to the reference
 posture) reads the measured torso tilt and rate, and the COG reference is driven by the
-CMP that was realised (the measured torque while the task is engaged), not the commanded
-one. ``am_probe`` commands torque pulses directly, to measure the realisation: CHIDORI's
+CMP that was realised (the measured torque of the contact forces about the COG, i.e.
+dL/dt less the push's torque, while the task is engaged), not the commanded one.
+``am_probe`` commands torque pulses directly, to measure the realisation: CHIDORI's
 measured dL/dt follows them with gain 0.95 and correlation 0.95, JAXON's 0.92 / 0.93.
 
 Contacts. The swing foot reaches the floor at the planned touchdown at ``land_speed``
@@ -37,8 +38,13 @@ Contacts. The swing foot reaches the floor at the planned touchdown at ``land_sp
 then keeps descending in double support until it does. Touchdown is measured per step
 (first contact of the swing sole after it rose 5 mm) against the plan (``touchdown_error``).
 
-A fall (``Record.fell``) is a non-foot geom touching the floor, or the COG below
-``fall_com_ratio`` of its nominal height.
+A fall (``Record.fell``) is a non-foot geom touching the floor, the COG below
+``fall_com_ratio`` of its nominal height, or the torso tilted past ``fall_tilt`` from
+upright (1 rad by default: a robot tilted that far does not walk on).
+A state no walking robot reaches (non-finite, the COG faster than ``SANE_COM_SPEED`` or
+higher than ``SANE_COM_HEIGHT`` times its nominal height, a joint faster than
+``SANE_QVEL``) marks the rollout ``diverged``, also after a fall, so that absurd finite
+values never enter a record or an aggregate.
 """
 
 from __future__ import annotations
@@ -64,6 +70,11 @@ from capjax.wholebody.ik import LINSOLVES
 #: s after a sole's contact state changes in which the measured torque about the COG is
 #: dominated by the impact (not scored for AM tracking, not used as the realised CMP).
 IMPACT_WINDOW = 0.04
+
+#: Bounds of a physical state (see the module docstring): m/s, x nominal COG height, rad/s.
+SANE_COM_SPEED = 30.0
+SANE_COM_HEIGHT = 4.0
+SANE_QVEL = 1.0e3
 
 ROBOT_LOOP_DEFAULTS = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
                            ankle_damping_gain=0.0)
@@ -101,6 +112,7 @@ class MjxConfig:
     the position servos realise the IK's posture about that much later, so without it the
     measured torque lags the command by that delay. fall_motion_time: s.
     fall_com_ratio: COG height fraction of nominal below which the robot has fallen.
+    fall_tilt: torso tilt from upright (rad, pitch or roll) past which it has fallen.
     com_follow: time constant (s) with which the COG reference is pulled to the measured.
     zmp_feedback, zmp_filter: the stabiliser below the pattern generator: the COG
     reference is driven by ``cmp + zmp_feedback * (zmp - zmp_measured)``, the error
@@ -151,6 +163,7 @@ class MjxConfig:
     am_probe: tuple = ()
     fall_motion_time: float = 1.0
     fall_com_ratio: float = 0.3
+    fall_tilt: float = 1.0
     com_follow: float = 0.08
     zmp_feedback: float | None = None
     zmp_filter: float = 0.05
@@ -218,6 +231,8 @@ class MjxConfig:
             v = getattr(self, k)
             if not (np.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be finite and >= 0")
+        if not (np.isfinite(self.fall_tilt) and 0.0 < self.fall_tilt <= np.pi):
+            raise ConfigError(f"MjxConfig.fall_tilt = {self.fall_tilt} must be in (0, pi] rad")
         for k in ROBOT_LOOP_DEFAULTS:
             v = getattr(self, k)
             if v is not None and not (np.isfinite(v) and v >= 0.0):
@@ -229,6 +244,24 @@ class MjxConfig:
         return dataclasses.replace(self, **{
             k: float(robot.loop.get(k, d)) for k, d in ROBOT_LOOP_DEFAULTS.items()
             if getattr(self, k) is None})
+
+
+def physical_state(com_vel, com_z, qvel, com_height):
+    """Whether a (finite) state is one a walking robot can be in: COG speed below
+    :data:`SANE_COM_SPEED`, COG height below :data:`SANE_COM_HEIGHT` x ``com_height``,
+    every joint speed below :data:`SANE_QVEL` (m/s, m, m/s or rad/s, m)."""
+    return ((jnp.linalg.norm(com_vel) < SANE_COM_SPEED) & (com_z < SANE_COM_HEIGHT * com_height)
+            & (jnp.max(jnp.abs(qvel)) < SANE_QVEL))
+
+
+def contact_slip(points, anchor):
+    """Slip of a sole (m): the horizontal drift of its least-moving contact point.
+
+    points, anchor: (n, 2) m, the sole's contact points now and where they were when the
+    step began. A sole that rolls onto an edge keeps that edge's points in place (no slip);
+    one that slides or spins moves them all.
+    """
+    return jnp.min(jnp.linalg.norm(points - anchor, axis=-1))
 
 
 def controller_params_for(robot, **overrides) -> prm.ControllerParams:
@@ -259,12 +292,15 @@ class MjxRecord(Record):
     :class:`capjax.plants.lipm.Record`) plus: t_touch, the time a non-foot geom first
     touched the floor (s, NaN if never), detect_to_touch (t_touch - t_detect, s),
     zmp_error: RMS distance between measured and generated ZMP over single support (m),
-    slip: max horizontal drift of a support sole while it supports (m),
+    slip: the largest horizontal drift of a support sole while it supports, as the drift
+    of its least-moving contact point since the step began (m; a sole rolling onto its
+    edge keeps that edge's points in place and does not count as slip),
     forward_distance: final COG x (m), fall_posture_error: max abs(joint - fall posture) at
     the end (rad).
     Angular momentum, measured (``A_G(q) qvel`` of the MJX state, about the COM): ang_mom_max,
     the largest horizontal abs(L) (N m s); am_gain and am_corr, the least-squares gain and the
-    correlation of the measured torque dL/dt against the commanded one (Eq. 34, M g dcmp),
+    correlation of the measured contact torque about the COG (dL/dt less the push's torque)
+    against the commanded one (Eq. 34, M g dcmp),
     both low-passed alike (``am_filter``), pooled over the x and y axes and over the ticks
     where the momentum task is engaged (its blend above one half), the command is above
     M g x 1 cm and no sole's contact changed in the last
@@ -312,6 +348,7 @@ class LoopState:
     ankle_phi: jax.Array
     ankle_side: jax.Array
     l_meas: jax.Array
+    tau_push: jax.Array
     tau_meas_f: jax.Array
     tau_cmd_f: jax.Array
     am_sums: jax.Array
@@ -450,18 +487,20 @@ class MjxPlant:
                              zmp_error=zero, slip=zero, forward_distance=zero,
                              fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
                              touchdown_error=zero, liftoff_delay=zero)
+            pts0 = est_lib.estimate(mx, d0, ec, layout, w).sole_points
             sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
                                        correction=jnp.zeros(3))
             no = jnp.asarray(False)
             ls0 = LoopState(d=d0, q_ik=q0, swing=sw0, torso_rate_f=jnp.zeros(2, dtype),
                             am_level=zero, l_ref=jnp.zeros(3, dtype), t_fall_mode=nan,
-                            ctrl_at_fall=d0.ctrl, support_anchor=sole0[:, :2],
+                            ctrl_at_fall=d0.ctrl, support_anchor=pts0,
                             com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
                             zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
                             zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0),
                             force_dz=zero, ankle_phi=jnp.zeros(2, dtype),
                             ankle_side=gs0.support,
-                            l_meas=jnp.zeros(3, dtype), tau_meas_f=jnp.zeros(2, dtype),
+                            l_meas=jnp.zeros(3, dtype), tau_push=jnp.zeros(2, dtype),
+                            tau_meas_f=jnp.zeros(2, dtype),
                             tau_cmd_f=jnp.zeros(2, dtype), am_sums=jnp.zeros(6, dtype),
                             sw_lifted=no, td_done=~no, lift_done=~no,
                             contact_prev=jnp.ones(2, bool), t_contact_change=zero)
@@ -608,6 +647,10 @@ class MjxPlant:
                 f = jnp.concatenate([f_xy, jnp.zeros(1)])
                 p_app = d.site_xpos[push_site].at[2].set(push.height)
                 torque = jnp.cross(p_app - d.xipos[torso], f)
+                # (the push's torque about the whole-body COG, which the next tick takes out
+                # of the measured dL/dt: what is left is the contact forces' torque, the one
+                # the CMP commands, as foot force sensors would measure it)
+                tau_push = jnp.cross(p_app - e.com, f)[:2]
                 xfrc = jnp.zeros_like(d.xfrc_applied).at[torso].set(jnp.concatenate([f, torque]))
                 d = d.replace(ctrl=ctrl.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
@@ -617,21 +660,26 @@ class MjxPlant:
                 d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
                 # Measured and commanded torques, low-passed alike (COG reference, records).
                 a_f = dt / config.am_filter
-                tau_meas_f = ls.tau_meas_f + a_f * ((l_meas - ls.l_meas)[:2] / dt - ls.tau_meas_f)
+                tau_grf = (l_meas - ls.l_meas)[:2] / dt - ls.tau_push
+                tau_meas_f = ls.tau_meas_f + a_f * (tau_grf - ls.tau_meas_f)
                 tau_cmd_f = ls.tau_cmd_f + a_f * (tau - ls.tau_cmd_f)
                 # Records.
                 live = ~(rec.fell | rec.diverged)
                 finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
-                fell_now = live & (e.fall_contact | (e.com[2] < config.fall_com_ratio * com0))
-                diverged_now = live & ~finite
+                tilted = jnp.max(jnp.abs(e.torso_tilt)) > config.fall_tilt
+                fell_now = live & (e.fall_contact | (e.com[2] < config.fall_com_ratio * com0)
+                                   | tilted)
+                sane = finite & physical_state(e.com_vel, e.com[2], d1.qvel, com0)
+                # (after a fall as well: the physics goes on, and its records must stay true)
+                diverged_now = ~rec.diverged & ~sane
                 # Unlike the LIPM, the physics goes on after a fall (the fall motion and the
                 # landing on the floor are part of the result); only the records stop.
                 keep = finite
                 d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), d1, d)
                 in_ss_meas = (~gs.landed) & (~gs.fall_mode)
                 zerr = jnp.sum((e.zmp - cmd.zmp) ** 2)
-                anchor = jnp.where(gs1.steps != gs.steps, e.sole_pos[:, :2], ls.support_anchor)
-                slip_now = jnp.linalg.norm(e.sole_pos[sup, :2] - ls.support_anchor[sup])
+                anchor = jnp.where(gs1.steps != gs.steps, e.sole_points, ls.support_anchor)
+                slip_now = contact_slip(e.sole_points[sup], ls.support_anchor[sup])
                 slip_now = jnp.where(in_ss_meas & (time > config.standing_time), slip_now, 0.0)
                 # AM tracking sums (pooled x/y): ticks where the command is in use, away from
                 # contact changes (touchdown impacts are not the momentum control's torque).
@@ -666,7 +714,7 @@ class MjxPlant:
                     zmp_error=rec.zmp_error,
                     slip=upd(rec.slip, jnp.maximum(rec.slip, slip_now)),
                     forward_distance=upd(rec.forward_distance, e.com[0]),
-                    fall_posture_error=jnp.max(jnp.abs(d1.qpos[ctrl_qadr] - ctrl_fall)),
+                    fall_posture_error=jnp.max(jnp.abs(d_next.qpos[ctrl_qadr] - ctrl_fall)),
                     ang_mom_max=upd(rec.ang_mom_max, jnp.maximum(rec.ang_mom_max,
                                                                  jnp.max(jnp.abs(l_meas[:2])))),
                     am_gain=rec.am_gain, am_corr=rec.am_corr,
@@ -682,7 +730,7 @@ class MjxPlant:
                                 zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
                                 zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0),
                                 land_pos=land_pos, force_dz=dz, ankle_phi=phi,
-                                ankle_side=sup, l_meas=l_meas,
+                                ankle_side=sup, l_meas=l_meas, tau_push=tau_push.astype(dtype),
                                 tau_meas_f=tau_meas_f, tau_cmd_f=tau_cmd_f, am_sums=am_sums,
                                 sw_lifted=lifted & ~new_step, td_done=(ls.td_done | td_now) & ~new_step,
                                 lift_done=(ls.lift_done | lift_now) & ~new_step,

@@ -61,7 +61,9 @@ class Estimate:
     when nothing touches). fall_contact: bool, a non-foot geom touches the floor.
     root_tilt: (2,) rad, (pitch, roll) of the root link, in the controller's CMP order.
     root_rate: (2,) rad/s, its rate. torso_tilt, torso_rate: the same for the torso (the
-    upper body that the angular-momentum strategy rotates).
+    upper body that the angular-momentum strategy rotates). sole_points: (2, n, 2) m,
+    horizontal positions of each sole's contact points (its sphere-floor contacts; the
+    shorter list padded by repeating its last point), for slip.
     """
 
     com: jax.Array
@@ -77,6 +79,7 @@ class Estimate:
     root_rate: jax.Array
     torso_tilt: jax.Array
     torso_rate: jax.Array
+    sole_points: jax.Array
 
 
 def com_velocity(mx, d, root_body: int):
@@ -132,11 +135,14 @@ def estimate(mx, d, consts, layout: ContactLayout, omega_):
     w_world = root_rot @ w_local
     root_rate = jnp.stack([w_world[1], -w_world[0]])  # d(pitch)/dt, d(roll)/dt (small angles)
     w_torso = d.cvel[consts.torso_body, :3]  # world angular velocity of the torso
+    n = max(len(layout.left), len(layout.right))
+    pad = lambda idx: list(idx) + [idx[-1]] * (n - len(idx))  # noqa: E731
+    pts = pos[jnp.asarray([pad(layout.left), pad(layout.right)], jnp.int32), :2]
     return Estimate(com=com, com_vel=com_vel, cp=cp, sole_pos=sole_pos, sole_rot=sole_rot,
                     sole_force=sole_force, contact=contact, zmp=zmp, fall_contact=fall_contact,
                     root_tilt=tilt_from_rot(root_rot), root_rate=root_rate,
                     torso_tilt=tilt_from_rot(d.xmat[consts.torso_body]),
-                    torso_rate=jnp.stack([w_torso[1], -w_torso[0]]))
+                    torso_rate=jnp.stack([w_torso[1], -w_torso[0]]), sole_points=pts)
 
 
 @dataclasses.dataclass(frozen=True)
