@@ -98,7 +98,7 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     import jax
     import jax.numpy as jnp
     import mujoco
-    from mujoco import mjx
+    from capjax._mjx import mjx
     from capjax import parallel, robots
     robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model

@@ -296,10 +296,10 @@ class Robot:
 def mjx_model(robot: Robot) -> Any:
     """Return ``mujoco.mjx.put_model(robot.mj_model)`` (solver settings already applied).
 
-    MJX is imported lazily: importing it is slow and prints harmless "Failed to import
-    warp" lines when warp-lang is absent.
+    MJX is imported lazily (importing it is slow), through :mod:`capjax._mjx`, which keeps
+    its "Failed to import warp" lines (warp-lang absent) from the user.
     """
-    from mujoco import mjx
+    from capjax._mjx import mjx
 
     return mjx.put_model(robot.mj_model)
 

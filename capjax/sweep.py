@@ -869,7 +869,7 @@ def mjx_plant(name: str, solver=None):
         if "mujoco.mjx" not in sys.modules:
             # (its optional Warp backend prints "Failed to import warp" when absent)
             with contextlib.redirect_stdout(io.StringIO()):
-                import mujoco.mjx  # noqa: F401
+                import capjax._mjx  # noqa: F401
         with jax.enable_x64(False):
             _MJX_PLANTS[key] = MjxPlant(name, solver=solver)
     return _MJX_PLANTS[key]

@@ -42,3 +42,15 @@ def test_physical_state_bounds(com_vel, com_z, qvel, ok):
 def test_fall_tilt_out_of_range_is_an_error_naming_it(bad):
     with pytest.raises(ConfigError, match=r"fall_tilt.*\(0, pi\]"):
         pm.MjxConfig(fall_tilt=bad)
+
+
+def test_importing_mjx_prints_no_warp_lines():
+    """MJX's "Failed to import warp" lines (capjax runs MJX's JAX implementation) are not
+    shown to users (issue 20.5)."""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", "from capjax.robots import load_robot, mjx_model; "
+                        "mjx_model(load_robot('chidori'))"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "Failed to import" not in r.stdout + r.stderr

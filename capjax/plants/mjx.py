@@ -372,7 +372,7 @@ def start_data(mx, m, d):
     States with other active constraints (joint limits, equalities), other cones or condims,
     or a contact without a matching slot fall back to that ``mjx.forward``.
     """
-    from mujoco import mjx
+    from capjax._mjx import mjx
     dp = mjx.put_data(m, d)
     dc = jax.jit(mjx.collision)(mx, dp)
     force = _forces_in_slots(m, d, dc._impl.contact, dc._impl.efc_force.shape)  # noqa: SLF001
@@ -417,7 +417,7 @@ class MjxPlant:
 
     def __init__(self, robot_name: str = "chidori", solver=None):
         import mujoco
-        from mujoco import mjx
+        from capjax._mjx import mjx
 
         from capjax import robots
         from capjax.wholebody import ik as ik_lib
@@ -452,7 +452,7 @@ class MjxPlant:
         return gait_params_for(self.robot, **overrides)
 
     def rollout_fn(self, config: MjxConfig = MjxConfig()):
-        from mujoco import mjx
+        from capjax._mjx import mjx
 
         from capjax.wholebody import ik as ik_lib
 

@@ -35,7 +35,7 @@ def contact_layout(robot, mx, data=None) -> ContactLayout:
     dx = data
     if dx is None:
         import mujoco
-        from mujoco import mjx
+        from capjax._mjx import mjx
 
         m = robot.mj_model
         d = mujoco.MjData(m)
@@ -92,6 +92,7 @@ def com_velocity(mx, d, root_body: int):
 
 
 def _normal_forces(mx, d):
+    import capjax._mjx  # noqa: F401 - mujoco.mjx first, quietly
     from mujoco.mjx._src import support
 
     force, idx = support.contact_force_dim(mx, d, 3)

@@ -405,7 +405,7 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         ``(q_new, info)``: the posture after limits and :class:`IKInfo` at ``q_new``
         (None when ``report`` is False).
     """
-    from mujoco import mjx
+    from capjax._mjx import mjx
 
     if jacobian not in ("analytic", "jacfwd"):
         raise ConfigError(f"ik_step jacobian = {jacobian!r} must be 'analytic' or 'jacfwd'")

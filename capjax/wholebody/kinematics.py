@@ -180,7 +180,7 @@ def forward_kinematics(mx: Any, q: jax.Array, data: Any = None) -> Any:
     Filled: xpos, xquat, xmat, xipos, ximat, site_xpos/site_xmat, subtree_com, cdof,
     cinert. ``data`` is a template (e.g. ``mjx.make_data(mx)``); made here if omitted.
     """
-    from mujoco import mjx
+    from capjax._mjx import mjx
 
     d = mjx.make_data(mx) if data is None else data
     d = d.replace(qpos=q.astype(d.qpos.dtype))
