@@ -1329,7 +1329,7 @@ class Runner:
     its first forward pass; 0 for the LIPM or when cached).
     """
 
-    def __init__(self, config, chunk: int, devices=None):
+    def __init__(self, config, chunk: int, devices=None, announce: bool = False):
         import jax
         from jax.sharding import NamedSharding, PartitionSpec
 
@@ -1357,6 +1357,11 @@ class Runner:
                 p0 = _broadcast_params(ControllerParams(), self.chunk)
                 q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0)))
                 args = self._put(p0, GaitParams(), q0)
+                if announce:  # (a full-body compile is silent for 30 s to minutes)
+                    print(f"compiling the {self.chunk}-cell batch"
+                          + (" of the full-body closed loop (30-120 s on a CPU; a cached "
+                             "executable is reused)" if self.plant == "mjx" else "") + " ...",
+                          flush=True)
                 t0 = time.perf_counter()
                 lowered = fn.lower(*args)
                 parallel.check_cpu_lapack(lowered, self.chunk // len(self.devices),
@@ -1977,10 +1982,13 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
         todo_cells = sum(min((k + 1) * chunk, n) - k * chunk for k in todo)
         _check_space(out, todo_cells, n, len(fields))
 
-    runner = Runner(spec.config, round_up(chunk, len(devs)), devs) if todo else None
+    # (the compile lines print with or without the progress bar: minutes of silence
+    # otherwise)
+    runner = (Runner(spec.config, round_up(chunk, len(devs)), devs, announce=writer)
+              if todo else None)
     t_setup, t_compile = _compile_times_since(t_call)
     _sigint.check()  # a Ctrl-C during the compilation
-    if runner and progress:
+    if runner and writer:
         _report_compile(runner, spec, t_setup, t_compile)
     if out is not None and writer:
         # written once the chunk size is accepted (compiled), so a refused --chunk leaves
@@ -2112,9 +2120,9 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
             print(f"boundary: {note}", flush=True)
     else:
         chunk = effective_chunk(n, chunk, len(devs), spec.plant)
-    runner = Runner(spec.config, chunk, devs)
+    runner = Runner(spec.config, chunk, devs, announce=_is_writer())
     t_setup, t_compile = _compile_times_since(t_call)
-    if progress:
+    if _is_writer():
         _report_compile(runner, spec, t_setup, t_compile)
     t_run0 = time.perf_counter()
 

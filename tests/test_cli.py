@@ -146,6 +146,8 @@ def test_compile_cache_keeps_executables_between_runs(spec_file, tmp_path):
         return r.stdout
 
     first = run("a", "--compile-cache", str(cache))
+    # (said before it starts, also under --no-progress: issue 20.6)
+    assert first.index("compiling the 32-cell batch ...") < first.index("compiled 32-cell")
     entries = sorted(p.name for p in cache.iterdir())
     assert entries and f"(cache {cache})" in first
     second = run("b", "--compile-cache", str(cache))

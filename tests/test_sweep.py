@@ -361,3 +361,4 @@ def test_mujoco_version_from_the_core_wheel(monkeypatch):
     monkeypatch.setattr(metadata, "version", version)
     assert results._version("mujoco") == "9.9.9"
     assert results._version("no-such-package-xyz") == "not installed"
+
