@@ -250,11 +250,19 @@ class GaitParams:
 
 @pytree_dataclass
 class Push:
-    """A horizontal push on the body: a constant force over ``[onset, onset + duration)``.
+    """A horizontal push on the body over ``[onset, onset + duration)``.
 
-    magnitude: N (>= 0). direction: rad, 0 = +x (forward), pi/2 = +y (left).
-    onset: s from the start of the rollout. duration: s. height: m above the sole plane
-    where the force is applied (used by the full-body plant; the LIPM ignores it).
+    magnitude: the PEAK force, N (>= 0). direction: rad, 0 = +x (forward), pi/2 = +y
+    (left). onset: s from the start of the rollout. duration: s. height: m above the sole
+    plane where the force is applied (used by the full-body plant; the LIPM ignores it).
+    shape: the force profile, a float code (an array leaf, so sweeps batch it; names in
+    :data:`capjax.push.PUSH_SHAPES`): 0 constant, 1 half-sine ``magnitude sin(pi u /
+    duration)``, 2 trapezoid. ramp: the trapezoid's rise (and fall) time as a fraction of
+    ``duration``, in (0, 0.5] (0.5: a triangle); ignored by the other shapes. None (the
+    defaults) means constant and 0.25: no leaf, so a batch built without them still maps
+    every leaf over axis 0.
+    :attr:`impulse` = magnitude x duration x (1, 2/pi, 1 - ramp). The plants apply the
+    exact mean force of the profile over each tick (:func:`capjax.push.push_force`).
     """
 
     magnitude: float = 0.0
@@ -262,6 +270,8 @@ class Push:
     onset: float = 1.0
     duration: float = 0.1
     height: float = 1.0
+    shape: float | None = None
+    ramp: float | None = None
 
     def validate(self) -> "Push":
         _check("Push", "magnitude", self.magnitude, 0.0, 1e5)
@@ -270,9 +280,20 @@ class Push:
         _check("Push", "onset", self.onset, 0.0, None)
         _check("Push", "duration", self.duration, 0.0, None)
         _check("Push", "height", self.height, 0.0, None)
+        if self.shape is not None:
+            _check_numeric("Push", "shape", self.shape)
+            v = _concrete(self.shape)
+            if v is not None and not np.all(np.isin(v, (0.0, 1.0, 2.0))):
+                bad = v[~np.isin(v, (0.0, 1.0, 2.0))].ravel()[0]
+                raise ConfigError(f"Push.shape = {float(bad):g} must be 0 (constant), 1 (half_sine) "
+                                  f"or 2 (trapezoid)")
+        if self.ramp is not None:
+            _check("Push", "ramp", self.ramp, 0.0, 0.5, lo_open=True,
+                   hint=" (trapezoid rise time / duration)")
         return self
 
     @property
     def impulse(self):
-        """N s."""
-        return self.magnitude * self.duration
+        """N s: magnitude x duration x the profile's area factor."""
+        from capjax.push import area_factor, profile_of
+        return self.magnitude * self.duration * area_factor(*profile_of(self))

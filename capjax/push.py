@@ -1,18 +1,79 @@
-"""External pushes: a constant horizontal force over an interval."""
+"""External pushes: a horizontal force of a given profile over an interval.
+
+Profiles (``Push.shape``, a float code so that a sweep can batch it): 0 constant, 1 half-sine
+(``peak sin(pi u / duration)``), 2 trapezoid (linear rise over ``ramp x duration``, flat,
+linear fall over the same time). ``Push.magnitude`` is the peak force in every case.
+"""
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
+
+#: Profile names (spec files) -> ``Push.shape`` codes.
+PUSH_SHAPES: dict[str, float] = {"constant": 0.0, "half_sine": 1.0, "trapezoid": 2.0}
+
+
+def profile_of(push):
+    """(shape code, ramp) of ``push``, None read as the defaults (constant, 0.25)."""
+    return (0.0 if push.shape is None else push.shape,
+            0.25 if push.ramp is None else push.ramp)
+
+
+def _which(shape):
+    """(constant, half-sine, trapezoid) masks of a shape code. Plain comparisons, so the
+    same code serves floats, NumPy arrays (host-side records) and traced JAX arrays."""
+    return shape < 0.5, (shape >= 0.5) & (shape < 1.5), shape >= 1.5
+
+
+def area_factor(shape, ramp):
+    """Impulse / (peak x duration) of a profile: 1, 2/pi, 1 - ramp."""
+    c, s, tr = _which(shape)
+    return c * 1.0 + s * (2.0 / math.pi) + tr * (1.0 - ramp)
+
+
+def _overlap(push, t, dt):
+    """Length of ``[t, t + dt) & [onset, onset + duration)`` (the constant profile's
+    integral, written as before the profiles came, so its numbers are unchanged)."""
+    end = push.onset + push.duration
+    return jnp.clip(jnp.minimum(t + dt, end) - jnp.maximum(t, push.onset), 0.0, dt)
+
+
+def profile_integral(push, t, dt):
+    """Integral of the unit-peak profile over the tick ``[t, t + dt)``; closed forms, so
+    differentiable in onset and duration."""
+    const = _overlap(push, t, dt)
+    if push.shape is None:
+        return const
+    d = push.duration
+    a = jnp.clip(t - push.onset, 0.0, d)  # the tick in local time, clipped to the push
+    b = jnp.clip(t + dt - push.onset, 0.0, d)
+    live = d > 0
+    d_safe = jnp.where(live, d, 1.0)  # a push of no duration: no NaN in the unused branches
+    # cos(pi a/d) - cos(pi b/d) as a product of sines: no cancellation for short ticks
+    w = math.pi / (2.0 * d_safe)
+    sine = (2.0 * d_safe / math.pi) * jnp.sin(w * (a + b)) * jnp.sin(w * (b - a))
+    shape, ramp = profile_of(push)
+    r = jnp.where(live, ramp * d_safe, 1.0)
+
+    def trap_F(u):  # antiderivative: quadratic rise, linear top, quadratic fall
+        u1 = jnp.clip(u, 0.0, r)
+        u2 = jnp.clip(u, r, d_safe - r) - r
+        u3 = jnp.clip(u, d_safe - r, d_safe) - (d_safe - r)
+        return u1 * u1 / (2.0 * r) + u2 + u3 - u3 * u3 / (2.0 * r)
+
+    c, s, _ = _which(shape)
+    shaped = jnp.where(s, sine, trap_F(b) - trap_F(a))
+    return jnp.where(c, const, jnp.where(live, shaped, 0.0))
 
 
 def push_force(push, t, dt):
     """Mean horizontal force (N, (2,)) of ``push`` over the tick ``[t, t + dt)``.
 
-    Averaging over the tick (instead of sampling) keeps the impulse exact and makes the
-    force continuous in ``onset`` and ``duration``, so they can be differentiated.
+    Averaging over the tick (instead of sampling) keeps the impulse exact for every
+    profile and makes the force continuous in ``onset`` and ``duration``, so they can be
+    differentiated.
     """
-    start = push.onset
-    end = push.onset + push.duration
-    overlap = jnp.clip(jnp.minimum(t + dt, end) - jnp.maximum(t, start), 0.0, dt)
-    mag = push.magnitude * overlap / dt
+    mag = push.magnitude * profile_integral(push, t, dt) / dt
     return mag * jnp.stack([jnp.cos(push.direction), jnp.sin(push.direction)])

@@ -43,7 +43,7 @@ STRATEGY_CATEGORIES = ("ZMP only", "step position", "step timing", "angular mome
 OUTCOMES = ("recovered", "recovered, fall detected", "fell, detected", "fell, undetected")
 
 _BOOL_ATTR = "capjax_dtype"
-_INPUTS = {"push_magnitude": ("N", "push force"),
+_INPUTS = {"push_magnitude": ("N", "peak push force"),
            "push_impulse": ("N s", "push impulse"),
            "push_onset": ("s", "push onset from the rollout start")}
 
@@ -163,7 +163,7 @@ def _inputs(grid, size=None):
     cells = np.arange(grid.n_cells)
     params, push = grid.inputs(cells, size)
     mag = np.asarray(push.magnitude, float)
-    return {"push_magnitude": mag, "push_impulse": mag * np.asarray(push.duration, float),
+    return {"push_magnitude": mag, "push_impulse": np.asarray(push.impulse, float),
             "push_onset": np.asarray(push.onset, float)}
 
 

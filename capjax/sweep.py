@@ -27,7 +27,7 @@ A sweep is described by a :class:`SweepSpec` (TOML or YAML; see ``studies/README
     step = 0
 
     [axes]                     # one dimension each, in this order
-    impulse = {start = 0.0, stop = 60.0, num = 61}     # N s (magnitude = impulse/duration)
+    impulse = {start = 0.0, stop = 60.0, num = 61}     # N s (peak magnitude = impulse/duration)
     phase = {values = [0.25, 0.5, 0.75]}              # fraction of single support
     "stride_limits.forward" = {random = {low = 0.2, high = 0.4}, num = 8}
 
@@ -44,10 +44,13 @@ Axes are grids (``values`` or ``start/stop/num``, inclusive) or random samples
 (``random = {low, high}, num``, uniform, drawn with ``seed``). All random axes share one
 ``sample`` dimension (Monte-Carlo: ``num`` joint draws, so they must agree on ``num``).
 
-Push axes: ``magnitude`` (N) or ``impulse`` (N s), ``direction`` (deg, 0 = forward,
-90 = left), ``onset`` (s from the rollout start) or ``phase`` (0-1 inside the single
-support given by ``support`` = "right"/"left" and ``step``, the occurrence of that support
-side, 0 = first), ``duration`` (s), ``height`` (m). ``support`` and ``step`` may be axes too.
+Push axes: ``magnitude`` (the peak force, N), ``impulse`` (N s), ``duration`` (s): two of
+the three give the push size (one of magnitude/impulse alone: duration 0.1 s), the third
+follows from the profile ``shape`` ("constant", "half_sine", "trapezoid", with ``ramp``,
+see :class:`capjax.Push`); ``direction`` (deg, 0 = forward, 90 = left), ``onset`` (s from
+the rollout start) or ``phase`` (0-1 inside the single support given by ``support`` =
+"right"/"left" and ``step``, the occurrence of that support side, 0 = first), ``height``
+(m). ``support``, ``step``, ``shape`` and ``ramp`` may be axes too.
 With a phase, ``onset = standing_time + k step_time + phase t_ss`` where
 ``k = 2 step + (support == "left")`` (walking starts on right support).
 
@@ -126,6 +129,7 @@ import numpy as np
 from capjax import _sigint
 from capjax.errors import ArgumentError, ConfigError, ConfigWarning, OutDirError
 from capjax.params import ControllerParams, GaitParams, Push, Strategies
+from capjax.push import PUSH_SHAPES, area_factor
 
 __all__ = [
     "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
@@ -140,16 +144,19 @@ __all__ = [
 #: Push axes and their units in spec files.
 PUSH_AXES: dict[str, str] = {
     "magnitude": "N", "impulse": "N s", "direction": "deg", "onset": "s", "phase": "1",
-    "support": "", "step": "", "duration": "s", "height": "m",
+    "support": "", "step": "", "duration": "s", "height": "m", "shape": "", "ramp": "1",
 }
 _PUSH_DOC = {
-    "magnitude": "push force", "impulse": "push impulse (force x duration)",
+    "magnitude": "peak push force", "impulse": "push impulse (integral of the force)",
     "direction": "push direction (0 = forward, 90 = left)",
     "onset": "push onset from the rollout start",
     "phase": "push onset as a fraction of the single support",
     "support": "support foot during the push", "step": "occurrence of that support side",
     "duration": "push duration", "height": "push height above the soles",
+    "shape": "push force profile", "ramp": "trapezoid rise time / push duration",
 }
+#: Axes whose values are names, not numbers.
+_CATEGORICAL = ("support", "strategy_set", "shape")
 
 #: Cumulative ablation sets: name -> (step_position, step_timing, angular_momentum,
 #: fall_detection). ``fall_mode`` keeps the base value.
@@ -350,7 +357,7 @@ class Axis:
 
     @functools.cached_property
     def _array(self) -> np.ndarray:  # built once: take() reads it for every chunk
-        if self.name in ("support", "strategy_set"):
+        if self.name in _CATEGORICAL:
             return np.array(self.values, dtype=object)
         if self.name == "step":
             return np.asarray(self.values, dtype=np.int64)
@@ -410,7 +417,7 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
     if form is None:
         raise ConfigError(f"{w} has keys {sorted(keys)}: expected exactly one of "
                           f"{{values}}, {{start, stop, num}} or {{random, num}}")
-    categorical = name in ("support", "strategy_set")
+    categorical = name in _CATEGORICAL
     if categorical and form != "values":
         raise ConfigError(f"{w}: a {name!r} axis takes {{values = [...]}} only")
     if form == "values":
@@ -421,6 +428,10 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
             for v in vals:
                 if v not in ("right", "left"):
                     raise ConfigError(f"{w}: support {v!r} must be 'right' or 'left'")
+            values = tuple(vals)
+        elif name == "shape":
+            for v in vals:
+                _check_shape(f"{w}.values", v)
             values = tuple(vals)
         elif name == "strategy_set":
             for v in vals:
@@ -466,8 +477,7 @@ def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
         raise ConfigError(f"[{where}] must be a table of axes")
     axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in table.items())
     names = [a.name for a in axes]
-    for a, b in (("magnitude", "impulse"), ("onset", "phase"), ("onset", "support"),
-                 ("onset", "step")):
+    for a, b in (("onset", "phase"), ("onset", "support"), ("onset", "step")):
         if a in names and b in names:
             raise ConfigError(f"[{where}]: axes {a!r} and {b!r} exclude each other")
     if "strategy_set" in names and any(n.startswith("strategies.") for n in names):
@@ -490,7 +500,7 @@ DIRECTION_RANGE = (-360.0, 360.0)
 
 def _check_axis_range(a: Axis, where: str) -> None:
     """Each push axis within its range, from its bounds (no values are built)."""
-    if a.kind != "push" or a.name == "support":
+    if a.kind != "push" or a.name in _CATEGORICAL:
         return
     lo, hi = (float(x) for x in a.bounds)
     w = f"{where}.{a.name}"
@@ -503,6 +513,10 @@ def _check_axis_range(a: Axis, where: str) -> None:
         raise ConfigError(f"{w}: {lo:g}{u} is negative: {a.name} must be >= 0{u}")
     if a.name == "duration" and lo <= 0:
         raise ConfigError(f"{w}: {lo:g} s must be > 0 s (a push of no duration never happens)")
+    if a.name == "ramp" and (lo <= 0 or hi > 0.5):
+        bad = lo if lo <= 0 else hi
+        raise ConfigError(f"{w}: {bad:g} must be in (0, 0.5] (the trapezoid's rise time as a "
+                          f"fraction of the push duration; 0.5: a triangle)")
     if a.name == "phase" and (lo < 0 or hi > 1):
         bad = lo if lo < 0 else hi
         raise ConfigError(f"{w}: {bad:g} must be in [0, 1] (fraction of the single support)")
@@ -614,17 +628,33 @@ def _override(obj, table: Mapping, where: str):
     return dataclasses.replace(obj, **changes)
 
 
+def _check_shape(where: str, v) -> None:
+    if not isinstance(v, str) or v not in PUSH_SHAPES:
+        raise ConfigError(f"{where}: push shape {v!r} is unknown: allowed shapes are "
+                          f"{_fmt_allowed(PUSH_SHAPES)}")
+
+
+#: The push size: two of these three (duration alone defaults to 0.1 s).
+_SIZE_KEYS = ("magnitude", "impulse", "duration")
+
+
 def _parse_push(table: Mapping) -> dict[str, Any]:
     allowed = tuple(PUSH_AXES)
     table = dict(_check_keys("push", table, allowed))
-    for a, b in (("magnitude", "impulse"), ("onset", "phase")):
-        if a in table and b in table:
-            raise ConfigError(f"push.{a} and push.{b} exclude each other")
+    if "onset" in table and "phase" in table:
+        raise ConfigError("push.onset and push.phase exclude each other")
+    if all(k in table for k in _SIZE_KEYS):
+        raise ConfigError("push.magnitude, push.impulse and push.duration are all given: give "
+                          "two of them (peak and impulse, peak and duration, or impulse and "
+                          "duration); the third follows from the push shape")
     out: dict[str, Any] = {}
     for k, v in table.items():
         if k == "support":
             if v not in ("right", "left"):
                 raise ConfigError(f"push.support = {v!r} must be 'right' or 'left'")
+            out[k] = v
+        elif k == "shape":
+            _check_shape("push.shape", v)
             out[k] = v
         else:
             out[k] = _num(f"push.{k}", v, integer=k == "step")
@@ -760,9 +790,15 @@ def _build_spec(raw: dict) -> SweepSpec:
                 f"most {MAX_BISECTIONS} bisection steps)")
         baxes = _parse_axes(b.get("axes"), rng, "boundary.axes")
         for a in baxes:
-            if a.name in ("impulse", "magnitude"):
+            if a.name == over:
                 raise ConfigError(f"boundary.axes.{a.name}: the boundary bisects over "
                                   f"{over!r}; it cannot also be an axis")
+        if over == "magnitude" and ("impulse" in push or any(a.name == "impulse" for a in baxes)):
+            # at a fixed impulse a lower peak is a longer push: the outcome is not monotone
+            # in the peak, which the bisection needs
+            raise ConfigError("boundary.over = 'magnitude' takes the push duration, not an "
+                              "impulse (push.impulse or boundary.axes.impulse): bisect over "
+                              "'impulse' at a fixed magnitude instead")
         boundary = BoundarySpec(over, low, high, tol, baxes)
     if not axes and boundary is None:
         raise ConfigError("a spec needs an [axes] table, a [boundary] table or both")
@@ -1000,15 +1036,24 @@ class Grid:
         self.n_cells = math.prod(self.shape)  # exact (np.prod wraps around past 2^63)
         names = {a.name for a in axes}
         push = spec.push
-        if over is None:
-            have = [k for k in ("magnitude", "impulse") if k in names or k in push]
-            if len(have) != 1:
-                raise ConfigError(
-                    "the push size needs exactly one of an 'impulse' or 'magnitude' axis or "
-                    f"push.impulse / push.magnitude, got {have or 'none'}")
-            self.size_key = have[0]
-        else:
-            self.size_key = over
+        where = "axes" if over is None else "boundary.axes"
+        src = {k: (f"{where}.{k}" if k in names else "boundary.over" if k == over else
+                   f"push.{k}") for k in _SIZE_KEYS
+               if k in names or k in push or k == over}
+        if not {"magnitude", "impulse"} & set(src):
+            raise ConfigError(
+                "the push size needs a 'magnitude' (peak force) or an 'impulse' axis or "
+                "push.magnitude / push.impulse (with push.duration or a 'duration' axis, "
+                f"default 0.1 s), got {list(src.values()) or 'none'}")
+        if len(src) == 3:
+            raise ConfigError(
+                f"the push is over-determined: {', '.join(src.values())} are all given; give "
+                "two of magnitude (peak), impulse and duration: the third follows from the "
+                "push shape")
+        #: the push size as given: ("magnitude", "impulse") derives the duration, else
+        #: the size key's partner is the duration (given or 0.1 s)
+        self.size_keys = tuple(k for k in ("magnitude", "impulse") if k in src)
+        self.size_key = over if over is not None else self.size_keys[-1]
         phase_axes = names & {"phase", "support", "step"}
         if "onset" in names:
             if "phase" in push:
@@ -1045,14 +1090,32 @@ class Grid:
     def _inputs_of(self, vals: dict[str, np.ndarray], n: int, size: np.ndarray | None = None):
         """:meth:`inputs` of ``n`` cells whose axis values are ``vals`` (name -> (n,))."""
         spec, gait = self.spec, self.spec.gait
-        duration = self._push_value(vals, "duration", 0.1, n).astype(float)
+        shape = self._push_value(vals, "shape", "constant", n)
+        shape = np.array([PUSH_SHAPES[v] for v in shape], float).reshape(n)
+        ramp = self._push_value(vals, "ramp", 0.25, n).astype(float)
         if size is None:
             size = self._push_value(vals, self.size_key, 0.0, n).astype(float)
-        if self.size_key == "impulse":
+        size = np.asarray(size, float)
+        factor = area_factor(shape, ramp)
+        if len(self.size_keys) == 2:  # peak and impulse given: the duration follows
+            other = [k for k in self.size_keys if k != self.size_key][0]
+            rest = self._push_value(vals, other, 0.0, n).astype(float)
+            magnitude, impulse = (size, rest) if self.size_key == "magnitude" else (rest, size)
             with np.errstate(divide="ignore", invalid="ignore"):
-                magnitude = np.where(size > 0, size / duration, 0.0)
+                duration = np.where(impulse > 0, impulse / (magnitude * factor), 0.0)
+            if not np.all(np.isfinite(duration)):
+                i = int(np.argmin(np.isfinite(duration)))
+                raise ConfigError(
+                    f"a peak force (magnitude) of {magnitude[i]:g} N cannot give an impulse of "
+                    f"{impulse[i]:g} N s: with magnitude and impulse given, magnitude must "
+                    f"be > 0 wherever the impulse is")
         else:
-            magnitude = np.asarray(size, float)
+            duration = self._push_value(vals, "duration", 0.1, n).astype(float)
+            if self.size_key == "impulse":
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    magnitude = np.where(size > 0, size / (duration * factor), 0.0)
+            else:
+                magnitude = size
         direction = np.deg2rad(self._push_value(vals, "direction", 0.0, n).astype(float))
         if self.timing == "onset":
             onset = self._push_value(vals, "onset", 1.0, n).astype(float)
@@ -1065,7 +1128,7 @@ class Grid:
                      + phase * float(gait.t_ss))
         height = self._push_value(vals, "height", 1.0, n).astype(float)
         push = Push(magnitude=magnitude, direction=direction, onset=onset,
-                    duration=duration, height=height)
+                    duration=duration, height=height, shape=shape, ramp=ramp)
         params = _broadcast_params(spec.params, n)
         for a in self.axes:
             if a.kind == "param":
@@ -1085,8 +1148,8 @@ class Grid:
         Up to ``block`` cells every cell is built and checked. A larger grid is checked at
         its corners (the lowest and highest value of every numeric axis, every value of a
         categorical one), without building its cells: every constraint is a bound on one
-        value or an order between two (``t_min <= t_max``, ``magnitude = impulse /
-        duration``, the onset from phase, support and step), each monotone in every axis,
+        value or an order between two (``t_min <= t_max``, the peak, impulse or
+        duration that follows from the other two and the shape), the onset from phase, support and step), each monotone in every axis,
         so a corner breaks it whenever any cell does.
         """
         self._check_timing()
@@ -1102,7 +1165,7 @@ class Grid:
     def _corners(self) -> tuple[dict[str, np.ndarray], int]:
         cands = []
         for a in self.axes:
-            if a.name in ("support", "strategy_set"):
+            if a.name in _CATEGORICAL:
                 cands.append(np.array(a.values, dtype=object))
             else:
                 lo, hi = a.bounds
@@ -1122,6 +1185,14 @@ class Grid:
                     else a.bounds[1]
                 return hi, f"{where}.{key}"
         return self.spec.push.get(key, default), f"push.{key}"
+
+    def _longest(self) -> float:
+        """The longest derived push duration (peak and impulse given), from the corners
+        of the grid (it is monotone in every axis)."""
+        vals, n = self._corners()
+        size = None if self.over is None else np.full(n, self.spec.boundary.high)
+        _, push = self._inputs_of(vals, n, size)
+        return float(np.max(push.duration))
 
     def _check_timing(self) -> None:
         """The latest push starts before the rollout ends (else no cell is pushed: each
@@ -1147,7 +1218,11 @@ class Grid:
                 f"push onset {onset:g} s ({how}) is not before the end of the rollout "
                 f"(simulation.duration = {end:g} s): a push must start before the rollout ends "
                 f"(lengthen simulation.duration or push earlier)")
-        dur, d_src = self._highest("duration", 0.1)
+        if len(self.size_keys) == 2:  # the duration follows from peak and impulse
+            dur = self._longest()
+            d_src = "the duration impulse / (magnitude x the shape's area factor)"
+        else:
+            dur, d_src = self._highest("duration", 0.1)
         if onset + float(dur) > end + 1e-9:
             warnings.warn(f"the push ({d_src} = {float(dur):g} s from onset {onset:g} s) ends "
                           f"after the rollout (simulation.duration = {end:g} s): its impulse "
@@ -1355,7 +1430,7 @@ class Runner:
                 if self.plant == "mjx":
                     self.setup_time = time.perf_counter() - t0
                 p0 = _broadcast_params(ControllerParams(), self.chunk)
-                q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0)))
+                q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0, 0.0, 0.25)))
                 args = self._put(p0, GaitParams(), q0)
                 t0 = time.perf_counter()
                 lowered = fn.lower(*args)

@@ -293,7 +293,8 @@ def _check_batch(params, pushes, params_axes) -> None:
     array of one common leading length, named when not (vmap's error names none)."""
     sizes = {}
     for f in dataclasses.fields(pushes):
-        sizes[f"pushes.{f.name}"] = jnp.shape(getattr(pushes, f.name))
+        if getattr(pushes, f.name) is not None:  # None: an empty subtree (Push.shape/ramp)
+            sizes[f"pushes.{f.name}"] = jnp.shape(getattr(pushes, f.name))
     if isinstance(params_axes, int):  # an in_axes prefix: every leaf
         params_axes = jax.tree_util.tree_map(lambda _: params_axes, params)
     if params_axes is not None:
