@@ -336,7 +336,9 @@ def _plane_dims(ds):
     for x in _TIMING_DIMS + ("direction",):
         if x in ds.dims and ds.sizes[x] > 1:
             return x, y
-    others = [d for d in ds.dims if d != y and ds.sizes[d] > 2 and d not in ("support",)]
+    # a heat map's x is numeric: names (support, strategy_set, push shape) are not
+    others = [d for d in ds.dims if d != y and ds.sizes[d] > 2 and d not in ("support",)
+              and (d not in ds.coords or ds[d].dtype.kind in "biuf")]
     return (others[0], y) if others else None
 
 

@@ -217,7 +217,7 @@ def test_a_derived_duration_past_the_rollout_end_warns():
         sweep.load_spec(raw({"magnitude": 10.0}, {"impulse": {"values": [1.0, 40.0]}}))
 
 
-def test_tiny_lipm_sweep_with_a_shape_axis():
+def test_tiny_lipm_sweep_with_a_shape_axis(tmp_path):
     r = raw({"duration": 0.1}, {"shape": {"values": ["constant", "half_sine", "trapezoid"]},
                                 "impulse": {"values": [10.0, 60.0]}})
     spec = sweep.load_spec(r)
@@ -234,3 +234,7 @@ def test_tiny_lipm_sweep_with_a_shape_axis():
     assert float(rec.margin) == pytest.approx(float(ds["margin"].values[1, 1]), abs=1e-5)
     # the same impulse with a higher peak is not the same push
     assert not np.allclose(ds["margin"].values[:, 1], ds["margin"].values[0, 1])
+    # the figures take a shape dimension as curves, not as a numeric heat-map axis
+    from capjax import plot
+    paths = plot.plot_all(ds, tmp_path, formats=("png",))
+    assert any(p.name.startswith("regimes") for p in paths)
