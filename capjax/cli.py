@@ -203,6 +203,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="act on a detected fall (stop walking, bend the knees); default: "
                         "detection recorded only, as in the default study")
     p.add_argument("--no-gl", action="store_true", help="matplotlib views only (no OpenGL)")
+    p.add_argument("--no-video", action="store_true",
+                   help="run the rollout and print its outcome only (no video)")
     _add_cache_option(p)
 
     p = sub.add_parser("plot", help="figures of a results.nc (and boundary.nc beside it)",
@@ -538,9 +540,9 @@ def cmd_render(args) -> int:
                 raise ConfigError(f"--cell {c!r}: write DIM=VALUE")
             k, v = c.split("=", 1)
             sel[k] = v
+        # the sweep's own spec (its [simulation], [params], [gait], [push], plant, robot):
+        # the replay is the sweep's rollout of that cell
         spec, params, push = render.cell_inputs(args.results, sel)
-        plant, robot, gait = spec.plant, spec.robot, spec.gait
-        duration = spec.config.duration
     else:
         if args.cell:
             raise ConfigError("--cell needs a RESULTS.nc")
@@ -554,8 +556,7 @@ def cmd_render(args) -> int:
         spec = sweep.load_spec(raw)
         spec.grid().validate()
         params, push = render.spec_cell(spec, 0)
-        plant, robot, gait = spec.plant, spec.robot, spec.gait
-        duration = spec.config.duration
+    plant, robot, duration = spec.plant, spec.robot, spec.config.duration
     try:
         w, h = (int(x) for x in args.size.lower().split("x"))
     except ValueError:
@@ -563,13 +564,15 @@ def cmd_render(args) -> int:
     print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
           f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
           f"{float(push.onset):.2f} s", flush=True)
-    traj = render.trajectory(plant, robot, params, gait, push, duration)
+    traj = render.trajectory(spec.config, params, spec.gait, push)
     rec = traj["record"]
+    print(f"outcome: {render.outcome(rec)} (margin {float(rec['margin']):.4g} m, "
+          f"{int(rec['n_steps'])} steps)", flush=True)
+    if args.no_video:
+        return 0
     out = render.render_video(traj, args.out, robot=robot if plant == "mjx" else None,
                               fps=args.fps, max_frames=args.max_frames, width=w, height=h,
                               gl=False if args.no_gl else None)
-    print(f"outcome: {'fell' if rec['fell'] else 'recovered'}"
-          f"{', fall detected at %.2f s' % rec['t_detect'] if rec['detected'] else ''}")
     print(f"wrote {out}")
     return 0
 

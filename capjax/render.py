@@ -33,36 +33,54 @@ STRATEGY_NAMES = ("ZMP", "ZMP saturated", "step position", "step timing", "angul
 
 # ---- the rollout ----------------------------------------------------------------------------
 
-def trajectory(plant: str, robot: str, params, gait, push, duration: float) -> dict:
+def trajectory(config, params, gait, push) -> dict:
     """Per-tick arrays (NumPy) of one rollout with ``record_trajectory`` on.
 
-    ``plant``: "mjx" (full body; float32) or "lipm". ``params``/``gait``: ControllerParams
-    and GaitParams (scalar leaves); ``push``: a :class:`capjax.Push` of scalars.
+    ``config``: a spec's plant config (``spec.config``: a :class:`capjax.LipmConfig` or a
+    :class:`capjax.sweep.MjxSweepConfig`), so that a replayed sweep cell runs the sweep's own
+    rollout: the same ``[simulation]`` settings, solver, dtype and input casting.
+    ``params``/``gait``: ControllerParams and GaitParams (scalar leaves); ``push``: a
+    :class:`capjax.Push` of scalars. ``out["record"]`` is the rollout's record.
     """
+    import dataclasses
+
     import jax
 
     from capjax import sweep
-    if plant == "mjx":
-        from capjax.plants.mjx import MjxConfig
-        pl = sweep.mjx_plant(robot)
-        with jax.enable_x64(False):  # (the rollout builds float32 constants)
-            roll = pl.rollout_fn(MjxConfig(duration=duration, record_trajectory=True))
-            f32 = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, np.float32), t)
-            rec, traj = jax.jit(roll)(f32(params), f32(gait), f32(push))
-            traj, rec = jax.device_get((traj, rec))
-        out = {k: np.asarray(v) for k, v in traj.items()}
+    if isinstance(config, sweep.MjxSweepConfig):
+        pl = sweep.mjx_plant(config.robot, config.solver)
+        roll = pl.rollout_fn(dataclasses.replace(config.mjx, record_trajectory=True))
+        fn = lambda p, g, q: roll(p, g, q)
+    elif hasattr(config, "fall_distance"):  # capjax.LipmConfig
+        import capjax as cj
+        cfg = dataclasses.replace(config, record_trajectory=True)
+        fn = lambda p, g, q: cj.simulate(p, g, q, cfg)
+    else:
+        raise ConfigError(f"config {config!r}: expected a spec's LipmConfig or MjxSweepConfig")
+    # as sweep.Runner: inputs cast to the plant's dtype, under its precision
+    dtype = np.dtype(config.dtype)
+    cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), t)
+    with sweep._precision(config):
+        rec, traj = jax.jit(fn)(cast(params), cast(gait), cast(push))
+        traj, rec = jax.device_get((traj, rec))
+    out = {k: np.asarray(v) for k, v in traj.items()}
+    if "sole_pos" in out:  # full body
         out["feet"] = out["sole_pos"][..., :2]
         out["force"] = out["push_force"]
-    elif plant == "lipm":
-        import capjax as cj
-        cfg = cj.LipmConfig(dt=0.005, duration=duration, record_trajectory=True)
-        rec, traj = jax.jit(lambda p, g, q: cj.simulate(p, g, q, cfg))(params, gait, push)
-        traj, rec = jax.device_get((traj, rec))
-        out = {k: np.asarray(v) for k, v in traj.items()}
-    else:
-        raise ConfigError(f"plant {plant!r}: allowed values are 'mjx', 'lipm'")
     out["record"] = {k: np.asarray(getattr(rec, k)) for k in rec.__dataclass_fields__}
     return out
+
+
+def outcome(record: dict) -> str:
+    """The record of one rollout in words: recovered or fell (at t s), and the detection."""
+    fell = bool(record["fell"])
+    if fell and "t_fall" in record and np.isfinite(float(record["t_fall"])):
+        s = f"fell at {float(record['t_fall']):.2f} s"
+    else:
+        s = "fell" if fell else "recovered"
+    if bool(record.get("detected", False)):
+        s += f", fall detected at {float(record['t_detect']):.2f} s"
+    return s
 
 
 def strategies_in_use(traj: dict, i: int, tol: float = 1e-3) -> list[str]:
