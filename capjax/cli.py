@@ -8,8 +8,8 @@ Examples::
     capjax boundary studies/ablation.toml --tol 0.25
     capjax plot results/default/results.nc --out figs
     capjax tune studies/tune_stride.toml           # stride limits by gradient -> results/tune_stride
-    capjax render --impulse 25 --direction 90 --out push.gif   # watch one full-body rollout
-    capjax render results/default/results.nc --cell direction=90 impulse=20
+    capjax render --impulse 16 --direction 90 --out push.gif   # watch one full-body rollout
+    capjax render results/default/results.nc --cell direction=90 impulse=16
     capjax spec > my_study.toml                    # the default spec, to edit
     capjax spec --plant lipm > my_lipm_study.toml
     capjax bench                                   # every speed figure side by side

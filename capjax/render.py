@@ -47,20 +47,21 @@ def trajectory(config, params, gait, push) -> dict:
     import jax
 
     from capjax import sweep
-    if isinstance(config, sweep.MjxSweepConfig):
-        pl = sweep.mjx_plant(config.robot, config.solver)
-        roll = pl.rollout_fn(dataclasses.replace(config.mjx, record_trajectory=True))
-        fn = lambda p, g, q: roll(p, g, q)
-    elif hasattr(config, "fall_distance"):  # capjax.LipmConfig
-        import capjax as cj
-        cfg = dataclasses.replace(config, record_trajectory=True)
-        fn = lambda p, g, q: cj.simulate(p, g, q, cfg)
-    else:
+    mjx = isinstance(config, sweep.MjxSweepConfig)
+    if not mjx and not hasattr(config, "fall_distance"):  # (capjax.LipmConfig has it)
         raise ConfigError(f"config {config!r}: expected a spec's LipmConfig or MjxSweepConfig")
-    # as sweep.Runner: inputs cast to the plant's dtype, under its precision
+    # as sweep.Runner: built and run under the plant's precision (MJX: x64 off, else its
+    # float32 constants meet float64 state), inputs cast to the plant's dtype
     dtype = np.dtype(config.dtype)
     cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), t)
     with sweep._precision(config):
+        if mjx:
+            pl = sweep.mjx_plant(config.robot, config.solver)
+            fn = pl.rollout_fn(dataclasses.replace(config.mjx, record_trajectory=True))
+        else:
+            import capjax as cj
+            cfg = dataclasses.replace(config, record_trajectory=True)
+            fn = lambda p, g, q: cj.simulate(p, g, q, cfg)
         rec, traj = jax.jit(fn)(cast(params), cast(gait), cast(push))
         traj, rec = jax.device_get((traj, rec))
     out = {k: np.asarray(v) for k, v in traj.items()}

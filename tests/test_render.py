@@ -1,11 +1,18 @@
 """``capjax render``: captions from the trajectory, and valid videos written headless."""
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 from PIL import Image
 
 from capjax import cli, render
 from capjax.errors import ConfigError
+
+#: largest recoverable impulse (N s) of the full-body default study (``capjax sweep``,
+#: 2 N s grid, mid right single support) by direction (deg)
+DEFAULT_LARGEST = {0.0: 26.0, 180.0: 24.0, 90.0: 20.0, -90.0: 14.0}
 
 
 def _traj(n=3):
@@ -60,12 +67,31 @@ def test_render_lipm_rollout_and_bad_output(tmp_path):
     assert cli.main(["render", "--plant", "lipm", "--out", str(tmp_path / "x.avi")]) == 2
 
 
+def _readme_showcase():
+    """The push of the README's render examples (one push for all of them)."""
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    pushes = set(re.findall(r"capjax render (--impulse \S+ --direction [^\s`:]+)", text))
+    cells = set(re.findall(r"capjax render \S+results\.nc --cell direction=(\S+) impulse=(\S+)",
+                           text))
+    assert len(pushes) == 1, f"README render examples push differently: {sorted(pushes)}"
+    push = pushes.pop().split()
+    assert cells == {(push[3], push[1])}, "README's --cell example is another push"
+    return push
+
+
+def test_readme_showcase_is_inside_the_default_region():
+    """(cheap) The README's push lies inside the default study's recorded region."""
+    push = _readme_showcase()
+    assert float(push[1]) <= DEFAULT_LARGEST[float(push[3])] - 2.0  # a grid step inside
+
+
 @pytest.mark.slow
 def test_render_full_body_headless(tmp_path, capsys):
-    """The MJX rollout of a 20 N s left push: MuJoCo's view if EGL/OSMesa works here, else
-    the matplotlib views; either way a GIF of the asked-for frames."""
+    """The README's showcase push (its command, with frames capped) as a full-body MJX
+    rollout: it recovers; MuJoCo's view if EGL/OSMesa works here, else the matplotlib views;
+    either way a GIF of the asked-for frames."""
     out = tmp_path / "full.gif"
-    assert cli.main(["render", "--impulse", "20", "--direction", "90", "--duration", "1.6",
+    assert cli.main(["render", *_readme_showcase(),
                      "--out", str(out), "--max-frames", "3", "--fps", "5"]) == 0
     n, size = _frames(out)
     assert n == 3 and size == (960, 460)
