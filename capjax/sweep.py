@@ -1463,6 +1463,13 @@ class Runner:
         import jax
         from capjax import parallel
         cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, self.dtype), t)
+        # (the executable takes every push with its profile leaves: a Push built without
+        # them, e.g. by the API or the benchmark, is the constant profile)
+        n = np.shape(pushes.magnitude)
+        if pushes.shape is None:
+            pushes = pushes.replace(shape=np.zeros(n))
+        if pushes.ramp is None:
+            pushes = pushes.replace(ramp=np.full(n, 0.25))
         return (parallel.shard_batch(cast(params), self.mesh),
                 jax.device_put(cast(gait), self._replicated),
                 parallel.shard_batch(cast(pushes), self.mesh))

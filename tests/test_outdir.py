@@ -153,10 +153,10 @@ def test_a_refused_chunk_size_is_not_recorded(tmp_path, monkeypatch):
     out = tmp_path / "o"
     real = sweep.Runner
 
-    def refuse(config, chunk, devices=None):
+    def refuse(config, chunk, devices=None, **kw):
         if chunk != CHUNK:
             raise ConfigError(f"chunk {chunk} refused")
-        return real(config, chunk, devices)
+        return real(config, chunk, devices, **kw)
 
     monkeypatch.setattr(sweep, "Runner", refuse)
     with pytest.raises(ConfigError, match="refused"):
