@@ -38,7 +38,7 @@ def _load(out: Path, spec: str | None):
     from capjax.results import load_results
     f = out / "results.nc"
     if not f.exists():
-        cj.run_sweep(cj.load_spec(spec) if spec else cj.default_spec(), out=out)
+        cj.run_sweep(cj.load_spec(spec) if spec else cj.sweep.default_spec(), out=out)
     return load_results(f)
 
 

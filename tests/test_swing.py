@@ -91,3 +91,26 @@ def test_landing_reaches_floor_on_time_with_landing_speed_and_xy_done_first():
     k_lead = int(round((t_land - 0.08) / dt))
     np.testing.assert_allclose(fast[k_lead:, :2], [[0.3, 0.2]] * (len(fast) - k_lead), atol=1e-9)
     assert np.abs(fast[:, 3:5]).max() < 1.0  # horizontal speed bound
+
+
+def test_step_shortened_mid_swing_does_not_dive_through_the_floor():
+    """A touchdown brought forward during the rise (a timing modification, as on the full
+    body after a forward push: 0.96 s -> 0.744 s between 0.25 and 0.39 s) moves the apex
+    time towards now. The height reference stays above the floor until touchdown, at a
+    vertical speed a servo follows, and still lands on time at the landing speed (before
+    the fix the squeezed rise's acceleration carried into the descent and drove the
+    reference 19 cm below the floor at 2.9 m/s)."""
+    dt = 0.002
+    t_land = lambda t: float(np.clip(0.96 - 1.5 * (t - 0.25), 0.744, 0.96))  # noqa: E731
+    st = swing.SwingState(pos=jnp.zeros(3), vel=jnp.zeros(3), acc=jnp.zeros(3), correction=jnp.zeros(3))
+    step = jax.jit(swing.swing_step)
+    zs, vz = [], []
+    for k in range(int(round(0.744 / dt))):
+        st = step(st, jnp.asarray([0.3, -0.1]), k * dt, t_land(k * dt), 0.05, dt, 0.15, 0.08, 1.0)
+        zs.append(float(st.pos[2]))
+        vz.append(float(st.vel[2]))
+    zs, vz = np.array(zs), np.array(vz)
+    assert zs.min() > -1e-6
+    assert np.abs(vz).max() < 0.6
+    np.testing.assert_allclose([zs[-1], vz[-1]], [0.0, -0.15], atol=1e-6)
+    assert zs.max() > 0.03  # it still clears the floor

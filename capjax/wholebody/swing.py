@@ -23,6 +23,13 @@ import jax.numpy as jnp
 
 from capjax._struct import pytree_dataclass
 
+#: s: the shortest rise to the apex the height reference is given (see swing_step).
+RISE_MIN_TIME = 0.1
+#: m/s^2: bound on the vertical acceleration a re-planned height segment starts from.
+Z_ACC_MAX = 20.0
+#: m: how far below the floor plane the height reference may go (a late contact).
+Z_FLOOR_DEPTH = 0.02
+
 
 def minjerk_coeffs(x0, v0, a0, xf, T, vf=0.0):
     """Quintic from (x0, v0, a0) to (xf, vf, 0) in ``T`` s: coefficients c0..c5."""
@@ -85,14 +92,23 @@ def swing_step(state, target_xy, t, t_land, swing_height, dt, land_speed=0.0, xy
     t_mid = 0.5 * t_land
     rising = t < t_mid
     z_target = jnp.where(rising, swing_height, 0.0)
-    z_T = jnp.where(rising, t_mid - t, remaining)
+    # (a shortened step moves the apex time towards now: a rise squeezed into a few ticks
+    # ends with ~100 m/s^2 of downward acceleration, which the descent's quintic inherits
+    # and dives through the floor with (a step shortened mid-swing drove the reference
+    # 19 cm below the floor and struck 0.34 s early). The rise is given at least
+    # RISE_MIN_TIME; it may then end a little below the apex.)
+    z_T = jnp.where(rising, jnp.maximum(t_mid - t, RISE_MIN_TIME), remaining)
     vz_end = jnp.where(rising, 0.0, -land_speed)
-    z, vz, az = minjerk_advance(state.pos[2], state.vel[2], state.acc[2], z_target, z_T, dt,
-                                vz_end)
+    a_in = jnp.clip(state.acc[2], -Z_ACC_MAX, Z_ACC_MAX)
+    z, vz, az = minjerk_advance(state.pos[2], state.vel[2], a_in, z_target, z_T, dt, vz_end)
     # Past touchdown (a late contact) the reference keeps descending at the landing speed,
-    # until the foot finds the floor (the plant then holds it), at most 2 cm below.
+    # until the foot finds the floor (the plant then holds it), at most 2 cm below; and it
+    # never goes further below the floor than that before.
     late = (~rising) & (remaining <= 0.0)
-    z = jnp.where(late, jnp.maximum(jnp.minimum(state.pos[2], 0.0) - land_speed * dt, -0.02), z)
+    z = jnp.where(late, jnp.minimum(state.pos[2], 0.0) - land_speed * dt, z)
+    below = z < -Z_FLOOR_DEPTH
+    z = jnp.maximum(z, -Z_FLOOR_DEPTH)
+    vz, az = jnp.where(below, 0.0, vz), jnp.where(below, 0.0, az)
     return SwingState(pos=jnp.concatenate([xy, z[None]]), vel=jnp.concatenate([vxy, vz[None]]),
                       acc=jnp.concatenate([axy, az[None]]), correction=state.correction)
 
