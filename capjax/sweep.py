@@ -207,10 +207,15 @@ MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
                              "planned one (> 0: late)"),
     "liftoff_delay": ("s", "largest delay from the planned lift-off to the unloading of the "
                            "old support sole"),
+    "cp_outside": ("m", "measured capture point's distance outside the box around both soles "
+                        "at the last tick before a fall or the end (0: inside)"),
+    "unsettled": ("", "ended upright but with cp_outside above settle_distance: still falling "
+                      "when the rollout stopped (counted in fell)"),
 }
 _MJX_DOCS = {
     "fell": "fall (a non-foot geom touched the floor, the COG sank below fall_com_ratio "
-            "of its nominal height, or the torso tilted past fall_tilt)",
+            "of its nominal height, the torso tilted past fall_tilt, or the rollout ended "
+            "unsettled)",
     "theta_max": "largest measured root tilt",
 }
 
@@ -924,7 +929,9 @@ def _mjx_setup(robot: str, table):
         raise ConfigError("simulation.fall_distance is a setting of plant 'lipm': with plant "
                           "'mjx' a fall is a non-foot geom touching the floor or the COG "
                           "below simulation.fall_com_ratio (default 0.3) of its height or the "
-                          "torso tilted past simulation.fall_tilt (default 1 rad)")
+                          "torso tilted past simulation.fall_tilt (default 1 rad), or a "
+                          "rollout that ends with its capture point more than "
+                          "simulation.settle_distance (default 0.1 m) outside the soles")
     if sim.pop("dtype", "float32") != "float32":
         raise ConfigError("simulation.dtype: plant 'mjx' runs in float32 only; drop the key")
     if "dt" in sim:

@@ -37,6 +37,8 @@ def test_walks_without_falling(records, i):
     # touchdown on time: every measured touchdown within 10 ms of the planned one
     assert abs(r["touchdown_error"]) <= 0.0105
     assert r["liftoff_delay"] < 0.1
+    # ends balanced: the capture point between the soles, well inside settle_distance
+    assert not r["unsettled"] and r["cp_outside"] < 0.03
 
 
 def test_walks_forward_two_metres(records):

@@ -54,3 +54,27 @@ def test_importing_mjx_prints_no_warp_lines():
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "Failed to import" not in r.stdout + r.stderr
+
+
+@pytest.mark.parametrize("cp, expected", [
+    ((0.0, 0.0), 0.0),             # between the feet
+    ((0.13, 0.17), 0.0),           # on the box's front-left corner
+    ((0.33, 0.0), 0.2),            # 0.2 m ahead of the front edges
+    ((-0.1 - 0.3, 0.0), 0.3),      # behind the rear edges
+    ((0.0, -0.1 - 0.07 - 0.05), 0.05),  # outside the right foot
+    ((0.16, 0.21), 0.05),          # off the corner: (0.03, 0.04)
+])
+def test_capture_point_outside_the_soles_box(cp, expected):
+    """The end-state measure of an unsettled rollout: the distance outside the box around
+    both soles (feet at y = +-0.1 m; front 0.13, rear 0.10, half width max(inner, outer)
+    0.07 m), closed form."""
+    from capjax.params import SoleGeometry
+    sole = SoleGeometry(front=0.13, rear=0.10, inner=0.05, outer=0.07)
+    feet = jnp.asarray([[0.0, 0.1], [0.0, -0.1]])
+    assert float(pm.cp_outside_soles(jnp.asarray(cp), feet, sole)) == pytest.approx(expected, abs=1e-6)
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.1, float("nan"), float("inf")])
+def test_settle_distance_must_be_positive_and_finite(bad):
+    with pytest.raises(ConfigError, match="settle_distance"):
+        pm.MjxConfig(settle_distance=bad)

@@ -40,7 +40,14 @@ then keeps descending in double support until it does. Touchdown is measured per
 
 A fall (``Record.fell``) is a non-foot geom touching the floor, the COG below
 ``fall_com_ratio`` of its nominal height, or the torso tilted past ``fall_tilt`` from
-upright (1 rad by default: a robot tilted that far does not walk on).
+upright (1 rad by default: a robot tilted that far does not walk on); or a rollout that
+ends *unsettled*: upright, but with its measured capture point more than
+``settle_distance`` outside the box around both soles, i.e. still falling when the
+rollout stops (``Record.unsettled``; its ``t_fall`` is the end of the rollout). Without
+that, a horizon that ends mid-fall calls the push recovered: on the default study 11 of
+13 rollouts "recovered" at 4 s with a fall detected fell between 3.8 and 6.2 s when run
+for 7 s, while every rollout that stood ended with its capture point inside the soles'
+box (the LIPM plant's fall, too, is its capture point out of reach).
 A state no walking robot reaches (non-finite, the COG faster than ``SANE_COM_SPEED`` or
 higher than ``SANE_COM_HEIGHT`` times its nominal height, a joint faster than
 ``SANE_QVEL``) marks the rollout ``diverged``, also after a fall, so that absurd finite
@@ -113,6 +120,8 @@ class MjxConfig:
     measured torque lags the command by that delay. fall_motion_time: s.
     fall_com_ratio: COG height fraction of nominal below which the robot has fallen.
     fall_tilt: torso tilt from upright (rad, pitch or roll) past which it has fallen.
+    settle_distance: m; a rollout that ends with its measured capture point further than
+    this outside the axis-aligned box around both soles has not recovered (unsettled).
     com_follow: time constant (s) with which the COG reference is pulled to the measured.
     zmp_feedback, zmp_filter: the stabiliser below the pattern generator: the COG
     reference is driven by ``cmp + zmp_feedback * (zmp - zmp_measured)``, the error
@@ -164,6 +173,7 @@ class MjxConfig:
     fall_motion_time: float = 1.0
     fall_com_ratio: float = 0.3
     fall_tilt: float = 1.0
+    settle_distance: float = 0.1
     com_follow: float = 0.08
     zmp_feedback: float | None = None
     zmp_filter: float = 0.05
@@ -221,7 +231,7 @@ class MjxConfig:
                               f"{list(LINSOLVES)}")
         for k in ("force_diff_time", "ankle_damping_time", "am_filter", "swing_max_speed",
                   "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time", "com_follow",
-                  "zmp_filter"):
+                  "zmp_filter", "settle_distance"):
             v = getattr(self, k)
             if not (np.isfinite(v) and v > 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be finite and > 0")
@@ -309,7 +319,11 @@ class MjxRecord(Record):
     the swing sole's first measured contact (normal force above 5 % of the weight, after
     it had risen 5 mm off the floor) and the planned touchdown T_s of its step (s; > 0 late);
     liftoff_delay, the largest time from the planned lift-off T_d until the old support
-    sole carried no load (s)."""
+    sole carried no load (s).
+    End state: cp_outside, how far the measured capture point lies outside the
+    axis-aligned box around both soles at the last tick before a fall or the end (m, 0
+    inside); unsettled, the rollout ended upright with cp_outside above
+    ``MjxConfig.settle_distance`` (counted in ``fell``, see the module docstring)."""
 
     t_touch: jax.Array
     detect_to_touch: jax.Array
@@ -322,6 +336,18 @@ class MjxRecord(Record):
     am_corr: jax.Array
     touchdown_error: jax.Array
     liftoff_delay: jax.Array
+    cp_outside: jax.Array
+    unsettled: jax.Array
+
+
+def cp_outside_soles(cp, sole_xy, sole):
+    """Distance (m) of the capture point ``cp`` (2,) outside the axis-aligned box around
+    both soles (centres ``sole_xy`` (2, 2), geometry ``sole``: front/rear and the larger
+    of inner/outer as the half width); 0 inside."""
+    half_y = jnp.maximum(sole.inner, sole.outer)
+    lo = jnp.stack([jnp.min(sole_xy[:, 0]) - sole.rear, jnp.min(sole_xy[:, 1]) - half_y])
+    hi = jnp.stack([jnp.max(sole_xy[:, 0]) + sole.front, jnp.max(sole_xy[:, 1]) + half_y])
+    return jnp.linalg.norm(jnp.maximum(jnp.maximum(lo - cp, cp - hi), 0.0))
 
 
 @pytree_dataclass
@@ -486,7 +512,8 @@ class MjxPlant:
             rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
                              zmp_error=zero, slip=zero, forward_distance=zero,
                              fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
-                             touchdown_error=zero, liftoff_delay=zero)
+                             touchdown_error=zero, liftoff_delay=zero, cp_outside=zero,
+                             unsettled=jnp.asarray(False))
             pts0 = est_lib.estimate(mx, d0, ec, layout, w).sole_points
             sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
                                        correction=jnp.zeros(3))
@@ -722,6 +749,9 @@ class MjxPlant:
                                               td_err, rec.touchdown_error),
                     liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
                                             rec.liftoff_delay),
+                    cp_outside=upd(rec.cp_outside, cp_outside_soles(e.cp, e.sole_pos[:, :2],
+                                                                    params.sole)),
+                    unsettled=rec.unsettled,
                 )
                 ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, torso_rate_f=rate_f, am_level=level,
                                 l_ref=l_ref, t_fall_mode=t_fm,
@@ -759,6 +789,11 @@ class MjxPlant:
             var_c = n * scc - sc * sc
             var_m = n * smm - sm * sm
             corr = (n * scm - sc * sm) / jnp.sqrt(jnp.maximum(var_c * var_m, 1e-30))
+            # (an upright rollout whose capture point is out of reach at the end is falling)
+            unsettled = ~rec.fell & ~rec.diverged & (rec.cp_outside > config.settle_distance)
+            rec = rec.replace(unsettled=unsettled, fell=rec.fell | unsettled,
+                              t_fall=jnp.where(unsettled, jnp.asarray(n_ticks * dt, dtype),
+                                               rec.t_fall))
             rec = rec.replace(
                 am_gain=jnp.where(enough, scm / jnp.maximum(scc, 1e-30), jnp.nan),
                 am_corr=jnp.where(enough, corr, jnp.nan),
