@@ -141,7 +141,7 @@ def test_plot_refuses_a_boundary_of_another_study(finished, tmp_path, capsys, mo
 
 
 def _deny(monkeypatch, under, err=errno.EACCES, match=lambda p: True):
-    """Make writes below ``under`` fail with ``err`` through the sweep module's open (as a
+    """Make writes below ``under`` fail with ``err`` through the out-dir module's open (as a
     read-only or full directory would; the tests run as root, where chmod does not)."""
     real = open
 
@@ -151,13 +151,13 @@ def _deny(monkeypatch, under, err=errno.EACCES, match=lambda p: True):
             raise OSError(err, os.strerror(err), p)
         return real(path, mode, *a, **k)
 
-    monkeypatch.setattr(sweep, "open", fake, raising=False)
+    monkeypatch.setattr(sweep.outdir, "open", fake, raising=False)
 
 
 def _no_compile(monkeypatch):
     def runner(*a, **k):
         raise AssertionError("compiled before checking the out dir")
-    monkeypatch.setattr(sweep, "Runner", runner)
+    monkeypatch.setattr(sweep.run, "Runner", runner)
 
 
 def test_read_only_out_dir_is_refused_before_compiling(tmp_path, monkeypatch):
@@ -185,7 +185,7 @@ def test_read_only_out_dir_by_mode(tmp_path, monkeypatch):
 def test_full_disk_is_refused_before_compiling(tmp_path, monkeypatch):
     import shutil
     out = tmp_path / "o"
-    monkeypatch.setattr(sweep.shutil, "disk_usage",
+    monkeypatch.setattr(shutil, "disk_usage",
                         lambda p: shutil._ntuple_diskusage(2**30, 2**30 - 2**20, 2**20))
     _no_compile(monkeypatch)
     with pytest.raises(OutDirError, match=r"has 1\.0 MiB free; this sweep needs about"):

@@ -158,7 +158,7 @@ def test_a_refused_chunk_size_is_not_recorded(tmp_path, monkeypatch):
             raise ConfigError(f"chunk {chunk} refused")
         return real(config, chunk, devices, **kw)
 
-    monkeypatch.setattr(sweep, "Runner", refuse)
+    monkeypatch.setattr(sweep.run, "Runner", refuse)  # the Runner run_sweep builds
     with pytest.raises(ConfigError, match="refused"):
         run(SPEC, out, chunk=16)
     assert not (out / "sweep.json").exists()

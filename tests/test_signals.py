@@ -45,12 +45,12 @@ def slow_fetch(self, handle):
     return out
 sweep.Runner.fetch = slow_fetch
 if pause:
-    real = sweep.os.replace
+    real = os.replace
     def slow_replace(src, dst):
         if ".npz.tmp-" in str(src):
             time.sleep(pause)
         real(src, dst)
-    sweep.os.replace = slow_replace
+    os.replace = slow_replace
 from capjax.cli import main
 sys.exit(main(sys.argv[1:]))
 """
@@ -66,7 +66,7 @@ def spec_file(tmp_path_factory):
 def _env(cache, **extra):
     env = {**os.environ, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
            "CAPJAX_COMPILE_CACHE": str(cache), "DELAY": "0", "PAUSE": "0",
-           "PYTHONPATH": os.pathsep.join([str(Path(sweep.__file__).parents[1]),
+           "PYTHONPATH": os.pathsep.join([str(Path(sweep.__file__).parents[2]),
                                           os.environ.get("PYTHONPATH", "")])}
     env.update({k: str(v) for k, v in extra.items()})
     return env

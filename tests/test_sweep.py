@@ -336,7 +336,7 @@ def test_compile_time_counts_the_chunk_choice(monkeypatch):
     sweep's own Runner reuses that executable: the sweep still reports the compile, rather
     than 0 s (as it did on the GPU)."""
     real = sweep.choose_chunk
-    monkeypatch.setattr(sweep, "choose_chunk",
+    monkeypatch.setattr(sweep.run, "choose_chunk",
                         lambda c, n, d=None, **k: real(c, n, d, memory_limit=2 ** 40))
     raw = tiny_raw(simulation={**SIM, "duration": SIM["duration"] + 0.5})  # a new program
     ds = sweep.run_sweep(sweep.load_spec(raw), None, progress=False)

@@ -1,0 +1,320 @@
+"""Sweep axes: the vocabulary (push axes, strategy sets, parameter paths), :class:`Axis`,
+and the parsing and range checks of an ``[axes]`` table."""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from capjax.errors import ConfigError
+from capjax.params import ControllerParams, Strategies
+from capjax.push import PUSH_SHAPES
+from capjax.sweep._checks import _fmt_allowed, _num
+
+# ---- vocabulary ---------------------------------------------------------------------------
+
+#: Push axes and their units in spec files.
+PUSH_AXES: dict[str, str] = {
+    "magnitude": "N", "impulse": "N s", "direction": "deg", "onset": "s", "phase": "1",
+    "support": "", "step": "", "duration": "s", "height": "m", "shape": "", "ramp": "1",
+}
+_PUSH_DOC = {
+    "magnitude": "peak push force", "impulse": "push impulse (integral of the force)",
+    "direction": "push direction (0 = forward, 90 = left)",
+    "onset": "push onset from the rollout start",
+    "phase": "push onset as a fraction of the single support",
+    "support": "support foot during the push", "step": "occurrence of that support side",
+    "duration": "push duration", "height": "push height above the soles",
+    "shape": "push force profile", "ramp": "trapezoid rise time / push duration",
+}
+#: Axes whose values are names, not numbers.
+_CATEGORICAL = ("support", "strategy_set", "shape")
+
+#: Cumulative ablation sets: name -> (step_position, step_timing, angular_momentum,
+#: fall_detection). ``fall_mode`` keeps the base value.
+STRATEGY_SETS: dict[str, tuple[float, float, float, float]] = {
+    "zmp": (0.0, 0.0, 0.0, 0.0),
+    "position": (1.0, 0.0, 0.0, 0.0),
+    "timing": (1.0, 1.0, 0.0, 0.0),
+    "momentum": (1.0, 1.0, 1.0, 0.0),
+    "full": (1.0, 1.0, 1.0, 1.0),
+}
+STRATEGY_LABELS = {
+    "zmp": "ZMP only", "position": "ZMP + step position",
+    "timing": "ZMP + position + timing", "momentum": "ZMP + position + timing + AM",
+    "full": "full (+ fall detection)",
+}
+
+
+_PARAM_UNITS = {
+    "mass": "kg", "com_height": "m", "t_min": "s", "t_mgn": "s", "t_max": "s",
+    "theta_lim": "rad", "am_inertia": "kg m^2", "cmp_limit": "m", "am_return": "rad/s",
+    "fall_arm_ratio": "1",
+    "detect_time": "s", "am_request_time": "s", "sole": "m", "stride_limits": "m", "strategies": "1",
+}
+
+
+def param_paths() -> tuple[str, ...]:
+    """Dotted paths of every float leaf of :class:`ControllerParams` (sweepable)."""
+    out = []
+
+    def walk(obj, prefix):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            p = prefix + f.name
+            if dataclasses.is_dataclass(v):
+                walk(v, p + ".")
+            elif isinstance(v, tuple):
+                out.append(p)
+                out.extend(f"{p}.{i}" for i in range(len(v)))
+            else:
+                out.append(p)
+
+    walk(ControllerParams(), "")
+    return tuple(out)
+
+
+def param_units(path: str) -> str:
+    return _PARAM_UNITS.get(path.split(".")[0], "")
+
+
+def strategies_for(name: str, base: Strategies | None = None) -> Strategies:
+    """The :class:`Strategies` of an ablation set (``fall_mode`` from ``base``)."""
+    if name not in STRATEGY_SETS:
+        raise ConfigError(f"strategy_set {name!r} is unknown: allowed values are "
+                          f"{_fmt_allowed(STRATEGY_SETS)}")
+    base = base or Strategies()
+    sp, st, am, fd = STRATEGY_SETS[name]
+    return dataclasses.replace(base, step_position=sp, step_timing=st, angular_momentum=am,
+                               fall_detection=fd)
+
+
+# ---- axes ---------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Axis:
+    """One sweep axis. ``values`` are in spec-file units (deg for direction).
+
+    kind: "push", "param" or "strategy". random: drawn uniformly (joins the ``sample``
+    dimension). An axis given as ``{start, stop, num}`` or ``{random, num}`` is lazy: its
+    size and bounds are known at once, its values are computed only where cells need
+    them (so a spec of 10^9 cells can be checked and refused without building them).
+    """
+
+    name: str
+    values_: tuple | None  # explicit values; None: generated from ``span``/``draw``
+    kind: str
+    units: str
+    random: bool = False
+    span: tuple | None = None  # (start, stop, num): inclusive linspace, rounded to 12 decimals
+    draw: tuple | None = None  # (low, high, num, PCG64 state): uniform draws
+
+    def __len__(self) -> int:
+        if self.values_ is not None:
+            return len(self.values_)
+        return int((self.span or self.draw)[2])
+
+    @property
+    def bounds(self) -> tuple:
+        """(lowest, highest) value without computing the values (random: the declared
+        ``low``/``high``, which every draw lies within)."""
+        if self.span is not None:
+            return tuple(sorted(self.span[:2]))
+        if self.draw is not None:
+            return self.draw[0], self.draw[1]
+        return min(self.values_), max(self.values_)
+
+    @functools.cached_property
+    def values(self) -> tuple:
+        if self.values_ is not None:
+            return self.values_
+        return tuple(float(x) for x in self._numeric())
+
+    def _numeric(self) -> np.ndarray:
+        if self.span is not None:
+            a, b, num = self.span
+            return np.round(np.linspace(a, b, num), 12)
+        low, high, num, state = self.draw
+        g = np.random.Generator(np.random.PCG64())
+        g.bit_generator.state = state
+        return g.uniform(low, high, num)
+
+    @property
+    def array(self) -> np.ndarray:
+        """The values as a new array (object for categorical axes)."""
+        return self._array.copy()
+
+    @functools.cached_property
+    def _array(self) -> np.ndarray:  # built once: take() reads it for every chunk
+        if self.name in _CATEGORICAL:
+            return np.array(self.values, dtype=object)
+        if self.name == "step":
+            return np.asarray(self.values, dtype=np.int64)
+        if self.values_ is None:
+            return self._numeric().astype(np.float64)
+        return np.asarray(self.values, dtype=np.float64)
+
+    def take(self, idx: np.ndarray) -> np.ndarray:
+        """Values at indices ``idx``; a range axis computes them without the rest (the
+        same numbers as ``array[idx]``: numpy's linspace is ``i * step + start``, the last
+        exactly ``stop``)."""
+        if self.span is not None and self.span[2] > 1:
+            a, b, num = self.span
+            i = np.asarray(idx, np.int64)
+            v = np.where(i == num - 1, b, i.astype(np.float64) * ((b - a) / (num - 1)) + a)
+            return np.round(v, 12)
+        return self._array[idx]
+
+
+
+def _axis_kind(name: str) -> tuple[str, str]:
+    if name in PUSH_AXES:
+        return "push", PUSH_AXES[name]
+    if name == "strategy_set":
+        return "strategy", ""
+    if name in param_paths():
+        return "param", param_units(name)
+    raise ConfigError(
+        f"unknown axis {name!r}: allowed axes are the push axes {_fmt_allowed(PUSH_AXES)}, "
+        f"'strategy_set', and the ControllerParams leaves {_fmt_allowed(param_paths())}")
+
+
+def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis:
+    kind, units = _axis_kind(name)
+    w = f"{where}.{name}"
+    if not isinstance(d, Mapping):
+        if isinstance(d, (list, tuple)):
+            d = {"values": list(d)}
+        else:
+            raise ConfigError(f"{w} = {d!r} must be a table: {{values = [...]}}, "
+                              f"{{start, stop, num}} or {{random = {{low, high}}, num}}")
+    keys = set(d)
+    forms = {"values": {"values"}, "range": {"start", "stop", "num"},
+             "random": {"random", "num"}}
+    form = next((f for f, k in forms.items() if keys == k), None)
+    if form is None:
+        raise ConfigError(f"{w} has keys {sorted(keys)}: expected exactly one of "
+                          f"{{values}}, {{start, stop, num}} or {{random, num}}")
+    categorical = name in _CATEGORICAL
+    if categorical and form != "values":
+        raise ConfigError(f"{w}: a {name!r} axis takes {{values = [...]}} only")
+    if form == "values":
+        vals = d["values"]
+        if not isinstance(vals, (list, tuple)) or len(vals) == 0:
+            raise ConfigError(f"{w}: empty range (values = {vals!r}): need at least one value")
+        if name == "support":
+            for v in vals:
+                if v not in ("right", "left"):
+                    raise ConfigError(f"{w}: support {v!r} must be 'right' or 'left'")
+            values = tuple(vals)
+        elif name == "shape":
+            for v in vals:
+                _check_shape(f"{w}.values", v)
+            values = tuple(vals)
+        elif name == "strategy_set":
+            for v in vals:
+                if v not in STRATEGY_SETS:
+                    raise ConfigError(f"{w}: strategy_set {v!r} is unknown: allowed values are "
+                                      f"{_fmt_allowed(STRATEGY_SETS)}")
+            values = tuple(vals)
+        else:
+            values = tuple(_num(f"{w}.values[{i}]", v, integer=name == "step")
+                           for i, v in enumerate(vals))
+        if len(set(values)) != len(values):
+            raise ConfigError(f"{w}: values repeat ({list(values)})")
+        return Axis(name, values, kind, units)
+    num = _num(f"{w}.num", d["num"], integer=True)
+    if num < 1:
+        raise ConfigError(f"{w}: empty range (num = {num}): need num >= 1")
+    if name == "step":
+        raise ConfigError(f"{w}: a 'step' axis takes {{values = [...]}} (integers)")
+    if form == "range":
+        a, b = _num(f"{w}.start", d["start"]), _num(f"{w}.stop", d["stop"])
+        if num > 1 and a == b:
+            raise ConfigError(f"{w}: empty range (start = stop = {a:g} with num = {num})")
+        # rounded to 12 decimals so that e.g. 0.15 and 0.0 are exact coordinates (lazy:
+        # see Axis)
+        return Axis(name, None, kind, units, span=(a, b, num))
+    r = d["random"]
+    if not isinstance(r, Mapping) or set(r) != {"low", "high"}:
+        raise ConfigError(f"{w}.random must be a table {{low, high}}, got {r!r}")
+    lo, hi = _num(f"{w}.random.low", r["low"]), _num(f"{w}.random.high", r["high"])
+    if not hi > lo:
+        raise ConfigError(f"{w}: empty range (random.low = {lo:g} >= random.high = {hi:g})")
+    # lazy: keep the generator's state and skip the num draws (one 64-bit output each),
+    # so the axes after this one draw what they would have drawn
+    state = rng.bit_generator.state
+    rng.bit_generator.advance(num)
+    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state))
+
+
+def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
+    if table is None:
+        return ()
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[{where}] must be a table of axes")
+    axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in table.items())
+    names = [a.name for a in axes]
+    for a, b in (("onset", "phase"), ("onset", "support"), ("onset", "step")):
+        if a in names and b in names:
+            raise ConfigError(f"[{where}]: axes {a!r} and {b!r} exclude each other")
+    if "strategy_set" in names and any(n.startswith("strategies.") for n in names):
+        raise ConfigError(f"[{where}]: axis 'strategy_set' excludes 'strategies.*' axes")
+    if "am_inertia" in names and any(n.startswith("am_inertia.") for n in names):
+        raise ConfigError(f"[{where}]: axis 'am_inertia' excludes 'am_inertia.N' axes")
+    nums = {a.name: len(a) for a in axes if a.random}
+    if len(set(nums.values())) > 1:
+        raise ConfigError(f"[{where}]: random axes share one 'sample' dimension and must "
+                          f"have the same num, got {nums}")
+    for a in axes:
+        _check_axis_range(a, where)
+    return axes
+
+
+#: Spec-file range of a push direction (deg): one turn either way. Beyond it a value is
+#: almost surely radians or a typo (6000 deg is 16.7 turns).
+DIRECTION_RANGE = (-360.0, 360.0)
+
+
+def _check_axis_range(a: Axis, where: str) -> None:
+    """Each push axis within its range, from its bounds (no values are built)."""
+    if a.kind != "push" or a.name in _CATEGORICAL:
+        return
+    lo, hi = (float(x) for x in a.bounds)
+    w = f"{where}.{a.name}"
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ConfigError(f"{w}: values must be finite")
+    checks = {"magnitude": (0, "N"), "impulse": (0, "N s"), "onset": (0, "s"),
+              "height": (0, "m"), "step": (0, "")}
+    if a.name in checks and lo < 0:
+        u = f" {checks[a.name][1]}" if checks[a.name][1] else ""
+        raise ConfigError(f"{w}: {lo:g}{u} is negative: {a.name} must be >= 0{u}")
+    if a.name == "duration" and lo <= 0:
+        raise ConfigError(f"{w}: {lo:g} s must be > 0 s (a push of no duration never happens)")
+    if a.name == "ramp" and (lo <= 0 or hi > 0.5):
+        bad = lo if lo <= 0 else hi
+        raise ConfigError(f"{w}: {bad:g} must be in (0, 0.5] (the trapezoid's rise time as a "
+                          f"fraction of the push duration; 0.5: a triangle)")
+    if a.name == "phase" and (lo < 0 or hi > 1):
+        bad = lo if lo < 0 else hi
+        raise ConfigError(f"{w}: {bad:g} must be in [0, 1] (fraction of the single support)")
+    if a.name == "direction" and (lo < DIRECTION_RANGE[0] or hi > DIRECTION_RANGE[1]):
+        bad = lo if lo < DIRECTION_RANGE[0] else hi
+        raise ConfigError(f"{w}: {bad:g} deg must be in [{DIRECTION_RANGE[0]:g}, "
+                          f"{DIRECTION_RANGE[1]:g}] deg (degrees, 0 = forward, 90 = left)")
+
+
+
+def _check_shape(where: str, v) -> None:
+    if not isinstance(v, str) or v not in PUSH_SHAPES:
+        raise ConfigError(f"{where}: push shape {v!r} is unknown: allowed shapes are "
+                          f"{_fmt_allowed(PUSH_SHAPES)}")
+
+
+#: The push size: two of these three (duration alone defaults to 0.1 s).
+_SIZE_KEYS = ("magnitude", "impulse", "duration")
