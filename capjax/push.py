@@ -14,6 +14,22 @@ import jax.numpy as jnp
 #: Profile names (spec files) -> ``Push.shape`` codes.
 PUSH_SHAPES: dict[str, float] = {"constant": 0.0, "half_sine": 1.0, "trapezoid": 2.0}
 
+#: Push settings (sweep axes, ``[push]`` keys) and their units in spec files.
+PUSH_AXES: dict[str, str] = {
+    "magnitude": "N", "impulse": "N s", "direction": "deg", "onset": "s", "phase": "1",
+    "support": "", "step": "", "duration": "s", "height": "m", "shape": "", "ramp": "1",
+}
+#: Their descriptions (coordinate long names of results).
+PUSH_DOCS: dict[str, str] = {
+    "magnitude": "peak push force", "impulse": "push impulse (integral of the force)",
+    "direction": "push direction (0 = forward, 90 = left)",
+    "onset": "push onset from the rollout start",
+    "phase": "push onset as a fraction of the single support",
+    "support": "support foot during the push", "step": "occurrence of that support side",
+    "duration": "push duration", "height": "push height above the soles",
+    "shape": "push force profile", "ramp": "trapezoid rise time / push duration",
+}
+
 
 def profile_of(push):
     """(shape code, ramp) of ``push``, None read as the defaults (constant, 0.25)."""

@@ -1,24 +1,54 @@
-"""What a rollout records: the record fields of each plant with their units and descriptions."""
+"""What a rollout records: the :class:`Record` pytree (per-rollout summaries reduced inside
+the scan), its per-tick reductions, and the record fields of each plant with their units
+and descriptions (:data:`RECORD_FIELDS`, :func:`record_fields`; each field's units and
+description are written once, beside the field).
+
+Both plants fill a :class:`Record`: the LIPM (:mod:`capjax.plants.lipm`) and the full
+body, whose :class:`capjax.plants.mjx.MjxRecord` adds the :data:`MJX_RECORD_FIELDS`.
+NaN times mean "did not happen".
+"""
 
 from __future__ import annotations
 
-#: Record fields: (units, description).
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from capjax._struct import pytree_dataclass
+from capjax.controller import MARGIN_UNSET
+
+
+def _field(units: str, doc: str):
+    return dataclasses.field(metadata={"units": units, "doc": doc})
+
+
+@pytree_dataclass
+class Record:
+    """Per-rollout summary, reduced inside the scan (scalars). The fields, with units:
+    :data:`RECORD_FIELDS` (a fall is defined by the plant: see its module)."""
+
+    fell: jax.Array = _field("", "fall (capture point beyond fall_distance from the soles)")
+    t_fall: jax.Array = _field("s", "time of the fall (NaN: no fall)")
+    detected: jax.Array = _field("", "fall detected by the controller (Sec. III-E)")
+    t_detect: jax.Array = _field("s", "time of the detection (NaN: none)")
+    lead_time: jax.Array = _field("s", "t_fall - t_detect (NaN unless both happened)")
+    # (< 0: the detector's condition was violated at some tick, armed or not)
+    margin: jax.Array = _field("m", "minimum capturability margin over single support")
+    # (in double support Eq. 17 grows without bound as T_d nears)
+    zmp_saturation: jax.Array = _field("m", "largest ZMP projection distance in single support")
+    step_shift: jax.Array = _field("m", "largest landing shift from the plan")
+    time_shortened: jax.Array = _field("s", "largest step-time shortening")
+    time_extended: jax.Array = _field("s", "largest step-time extension")
+    cmp_offset: jax.Array = _field("m", "largest CMP offset (angular momentum)")
+    theta_max: jax.Array = _field("rad", "largest root posture angle")
+    n_steps: jax.Array = _field("", "lift-offs")
+    diverged: jax.Array = _field("", "non-finite state: rollout invalid, excluded from aggregates")
+
+
+#: Record fields: name -> (units, description), in :class:`Record`'s order.
 RECORD_FIELDS: dict[str, tuple[str, str]] = {
-    "fell": ("", "fall (capture point beyond fall_distance from the soles)"),
-    "t_fall": ("s", "time of the fall (NaN: no fall)"),
-    "detected": ("", "fall detected by the controller (Sec. III-E)"),
-    "t_detect": ("s", "time of the detection (NaN: none)"),
-    "lead_time": ("s", "t_fall - t_detect (NaN unless both happened)"),
-    "margin": ("m", "minimum capturability margin over single support"),
-    "zmp_saturation": ("m", "largest ZMP projection distance in single support"),
-    "step_shift": ("m", "largest landing shift from the plan"),
-    "time_shortened": ("s", "largest step-time shortening"),
-    "time_extended": ("s", "largest step-time extension"),
-    "cmp_offset": ("m", "largest CMP offset (angular momentum)"),
-    "theta_max": ("rad", "largest root posture angle"),
-    "n_steps": ("", "lift-offs"),
-    "diverged": ("", "non-finite state: rollout invalid, excluded from aggregates"),
-}
+    f.name: (f.metadata["units"], f.metadata["doc"]) for f in dataclasses.fields(Record)}
 
 #: Extra record fields of the full-body plant (``plant = "mjx"``): (units, description).
 MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
@@ -52,3 +82,49 @@ def record_fields(plant: str = "lipm") -> dict[str, tuple[str, str]]:
             out[k] = (out[k][0], doc)
         out.update(MJX_RECORD_FIELDS)
     return out
+
+
+def initial_record_fields(dtype):
+    """Field values of an empty :class:`Record` (shared with the full-body plant)."""
+    nan = jnp.asarray(jnp.nan, dtype)
+    zero = jnp.zeros((), dtype)
+    return dict(fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
+                lead_time=nan, margin=jnp.asarray(MARGIN_UNSET, dtype), zmp_saturation=zero,
+                step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
+                theta_max=zero, n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False))
+
+
+def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_abs, steps):
+    """The per-tick reductions of :class:`Record`'s fields (shared with the full-body plant).
+
+    live: records still update (no fall, no divergence yet). fell_now / diverged_now: the
+    events of this tick. time: s. theta_abs: (2,) abs(posture) (rad). steps: lift-offs.
+    """
+    detect_now = live & cmd.detected & ~rec.detected
+
+    def upd(old, new):
+        return jnp.where(live, new, old)
+
+    sat = jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp))
+    return dict(
+        fell=rec.fell | fell_now,
+        t_fall=jnp.where(fell_now, time, rec.t_fall),
+        detected=rec.detected | detect_now,
+        t_detect=jnp.where(detect_now, time, rec.t_detect),
+        lead_time=rec.lead_time,
+        margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
+        zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(rec.zmp_saturation, sat)),
+        step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, _norm(cmd.target - cmd.nominal))),
+        time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
+        time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
+        cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
+        theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(theta_abs))),
+        n_steps=steps,
+        diverged=rec.diverged | diverged_now,
+    )
+
+
+def _norm(v):
+    # sqrt with a safe gradient at 0 (as capjax.plants.lipm's)
+    s = jnp.sum(v * v, axis=-1)
+    return jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)

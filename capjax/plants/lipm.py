@@ -28,6 +28,7 @@ from capjax._struct import pytree_dataclass
 from capjax.errors import ArgumentError, ConfigError, ConfigWarning
 from capjax.footguided import project_to_box, sole_box
 from capjax.push import push_force
+from capjax.records import Record, initial_record_fields, update_record_fields  # noqa: F401  (capjax.plants.lipm.Record)
 
 
 #: A control period above this (s) is legal but warned about (the paper's is 5 ms).
@@ -88,79 +89,6 @@ class PlantState:
     theta: jax.Array
     theta_dot: jax.Array
     time: jax.Array
-
-
-@pytree_dataclass
-class Record:
-    """Per-rollout summary, reduced inside the scan (scalars).
-
-    fell, t_fall: truth fall (see module doc) and its time (s, NaN if none).
-    detected, t_detect: fall detected by Sec. III-E and when (s, NaN if none).
-    lead_time: t_fall - t_detect (s, NaN unless both happened).
-    margin: minimum capturability margin over single-support ticks (m; < 0 means the
-    detector's condition was violated at some tick, armed or not).
-    zmp_saturation: max distance (m) the Eq. 17 ZMP was moved by the polygon projection
-    in single support (in double support Eq. 17 grows without bound as T_d nears).
-    step_shift: max distance (m) of a landing target from its plan.
-    time_shortened / time_extended: max shortening / extension of a step's lift-off (s, >= 0).
-    cmp_offset: max norm of dcmp (m); theta_max: max abs(theta) (rad).
-    n_steps: lift-offs. diverged: a non-finite state appeared (the rollout is invalid).
-    """
-
-    fell: jax.Array
-    t_fall: jax.Array
-    detected: jax.Array
-    t_detect: jax.Array
-    lead_time: jax.Array
-    margin: jax.Array
-    zmp_saturation: jax.Array
-    step_shift: jax.Array
-    time_shortened: jax.Array
-    time_extended: jax.Array
-    cmp_offset: jax.Array
-    theta_max: jax.Array
-    n_steps: jax.Array
-    diverged: jax.Array
-
-
-def initial_record_fields(dtype):
-    """Field values of an empty :class:`Record` (shared with the full-body plant)."""
-    nan = jnp.asarray(jnp.nan, dtype)
-    zero = jnp.zeros((), dtype)
-    return dict(fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
-                lead_time=nan, margin=jnp.asarray(ctl.MARGIN_UNSET, dtype), zmp_saturation=zero,
-                step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
-                theta_max=zero, n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False))
-
-
-def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_abs, steps):
-    """The per-tick reductions of :class:`Record`'s fields (shared with the full-body plant).
-
-    live: records still update (no fall, no divergence yet). fell_now / diverged_now: the
-    events of this tick. time: s. theta_abs: (2,) abs(posture) (rad). steps: lift-offs.
-    """
-    detect_now = live & cmd.detected & ~rec.detected
-
-    def upd(old, new):
-        return jnp.where(live, new, old)
-
-    sat = jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp))
-    return dict(
-        fell=rec.fell | fell_now,
-        t_fall=jnp.where(fell_now, time, rec.t_fall),
-        detected=rec.detected | detect_now,
-        t_detect=jnp.where(detect_now, time, rec.t_detect),
-        lead_time=rec.lead_time,
-        margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
-        zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(rec.zmp_saturation, sat)),
-        step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, _norm(cmd.target - cmd.nominal))),
-        time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
-        time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
-        cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
-        theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(theta_abs))),
-        n_steps=steps,
-        diverged=rec.diverged | diverged_now,
-    )
 
 
 def _norm(v):

@@ -59,8 +59,8 @@ import numpy as np
 from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
-from capjax.plants.lipm import Record, initial_record_fields, update_record_fields
 from capjax.push import push_force
+from capjax.records import Record, initial_record_fields, update_record_fields
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
 from capjax.wholebody.ik import LINSOLVES
 

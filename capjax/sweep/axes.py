@@ -13,25 +13,11 @@ import numpy as np
 
 from capjax.errors import ConfigError
 from capjax.params import ControllerParams, Strategies
-from capjax.push import PUSH_SHAPES
+from capjax.push import PUSH_AXES, PUSH_SHAPES
 from capjax.sweep._checks import _fmt_allowed, _num
 
 # ---- vocabulary ---------------------------------------------------------------------------
 
-#: Push axes and their units in spec files.
-PUSH_AXES: dict[str, str] = {
-    "magnitude": "N", "impulse": "N s", "direction": "deg", "onset": "s", "phase": "1",
-    "support": "", "step": "", "duration": "s", "height": "m", "shape": "", "ramp": "1",
-}
-_PUSH_DOC = {
-    "magnitude": "peak push force", "impulse": "push impulse (integral of the force)",
-    "direction": "push direction (0 = forward, 90 = left)",
-    "onset": "push onset from the rollout start",
-    "phase": "push onset as a fraction of the single support",
-    "support": "support foot during the push", "step": "occurrence of that support side",
-    "duration": "push duration", "height": "push height above the soles",
-    "shape": "push force profile", "ramp": "trapezoid rise time / push duration",
-}
 #: Axes whose values are names, not numbers.
 _CATEGORICAL = ("support", "strategy_set", "shape")
 

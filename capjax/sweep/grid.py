@@ -12,8 +12,8 @@ import numpy as np
 
 from capjax.errors import ConfigError, ConfigWarning
 from capjax.params import ControllerParams, Push
-from capjax.push import PUSH_SHAPES, area_factor
-from capjax.sweep.axes import _CATEGORICAL, _PUSH_DOC, _SIZE_KEYS, STRATEGY_SETS, Axis
+from capjax.push import PUSH_DOCS, PUSH_SHAPES, area_factor
+from capjax.sweep.axes import _CATEGORICAL, _SIZE_KEYS, STRATEGY_SETS, Axis
 
 if TYPE_CHECKING:
     from capjax.sweep.spec import SweepSpec
@@ -239,7 +239,7 @@ class Grid:
         out = {}
         for d, axes in zip(self.dims, self.dim_axes):
             for a in axes:
-                attrs = {"units": a.units, "long_name": _PUSH_DOC.get(a.name, a.name)}
+                attrs = {"units": a.units, "long_name": PUSH_DOCS.get(a.name, a.name)}
                 if a.random:
                     attrs["sampling"] = "uniform random"
                 out[a.name] = (d, a.array, attrs)
