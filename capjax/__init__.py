@@ -15,6 +15,7 @@ after the paper's sections (``lipm``, ``footguided``, ``stepping``, ``momentum``
 
 from capjax import _sigint  # noqa: F401  (first: Ctrl-C handling of the command)
 from capjax import falling, footguided, gait, lipm, momentum, stepping
+from capjax._version import __version__  # noqa: F401
 from capjax.controller import Command, Observation, controller_step
 from capjax.errors import ArgumentError, CapjaxError, ConfigError, ConfigWarning, RobotModelError
 from capjax.gait import GaitState
@@ -24,7 +25,6 @@ from capjax.plants.lipm import LipmConfig, Record, batch_axes, simulate, simulat
 from capjax.sweep import load_spec, run_boundary, run_sweep
 from capjax.tune import load_tune_spec, run_tune
 
-__version__ = "0.1.0"
 
 # heavy imports (MuJoCo/MJX, xarray) on first use
 _LAZY = {"MjxPlant": ("capjax.plants.mjx", "MjxPlant"),

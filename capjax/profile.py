@@ -214,9 +214,9 @@ def profile_mjx_bare(robot_name: str, batch: int, n_steps: int = 20, devices=Non
     """:func:`profile` of ``batch`` bare MJX worlds stepped ``n_steps`` times (the rollout
     of :func:`capjax.bench.bench_mjx_bare`), plus ``steps_per_s`` of the traced run."""
     import jax
-    from capjax import bench
+    from capjax import workloads
     with jax.enable_x64(False):
-        roll, batched = bench.bare_rollout(robot_name, batch, n_steps, devices, solver)
+        roll, batched = workloads.bare_rollout(robot_name, batch, n_steps, devices, solver)
         compiled = jax.jit(roll).lower(batched).compile()
         jax.block_until_ready(compiled(batched))
         r = profile(compiled, (batched,), compiled.as_text())
@@ -227,18 +227,18 @@ def profile_mjx_bare(robot_name: str, batch: int, n_steps: int = 20, devices=Non
 def profile_mjx_closed(robot_name: str, batch: int, duration: float = 0.2, devices=None,
                        solver=None, **config) -> dict:
     """:func:`profile` of the full-body closed loop (controller + IK + MJX: the sweep's
-    compiled chunk of :func:`capjax.bench.closed_loop_runner`; ``config`` overrides
+    compiled chunk of :func:`capjax.workloads.closed_loop_runner`; ``config`` overrides
     :class:`capjax.plants.mjx.MjxConfig` fields) for ``batch`` pushed rollouts of
     ``duration`` s, plus ``steps_per_s`` (physics steps) of the traced run."""
     import jax
-    from capjax import bench, sweep
-    plant, cfg, runner = bench.closed_loop_runner(robot_name, batch, duration, devices, solver,
+    from capjax import sweep, workloads
+    plant, cfg, runner = workloads.closed_loop_runner(robot_name, batch, duration, devices, solver,
                                                   **config)
-    args = bench.closed_loop_args(plant, runner, batch, duration)
+    args = workloads.closed_loop_args(plant, runner, batch, duration)
     with sweep._precision(cfg):
         jax.block_until_ready(runner.compiled(*args))
         r = profile(runner.compiled, args, runner.compiled.as_text())
-    r["steps_per_s"] = batch * bench.physics_steps(plant, cfg) / r["wall_s"]
+    r["steps_per_s"] = batch * workloads.physics_steps(plant, cfg) / r["wall_s"]
     return r
 
 

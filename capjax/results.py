@@ -19,16 +19,17 @@ import datetime as _dt
 import hashlib
 import os
 import platform
-import subprocess
 from collections.abc import Mapping
-from importlib import metadata
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
+from capjax._version import __version__
+from capjax.build import _version, build_info, study_hash
 from capjax.errors import ResultsFileError
-from capjax.sweep import PUSH_AXES, RECORD_FIELDS, record_fields
+from capjax.push import PUSH_AXES
+from capjax.records import RECORD_FIELDS, record_fields
 
 __all__ = [
     "OUTCOMES", "STRATEGY_CATEGORIES", "aggregate", "boundary_from_grid", "build_dataset",
@@ -49,34 +50,6 @@ _INPUTS = {"push_magnitude": ("N", "peak push force"),
 
 
 # ---- provenance ---------------------------------------------------------------------------
-
-#: Other distributions that provide a package (MuJoCo's core wheel installs ``mujoco``).
-_ALSO_DISTRIBUTED_AS = {"mujoco": ("mujoco-core",)}
-
-
-def _version(pkg: str) -> str:
-    for dist in (pkg, *_ALSO_DISTRIBUTED_AS.get(pkg, ())):
-        try:
-            return metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            pass
-    return "not installed"
-
-
-def _git_revision() -> str:
-    here = Path(__file__).resolve().parent
-    try:
-        rev = subprocess.run(["git", "-C", str(here), "rev-parse", "HEAD"], capture_output=True,
-                             text=True, timeout=5)
-        if rev.returncode != 0:
-            return "unknown"
-        dirty = subprocess.run(["git", "-C", str(here), "status", "--porcelain",
-                                "--untracked-files=no"], capture_output=True, text=True,
-                               timeout=5)
-        return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
 
 def _device_string(devices) -> str:
     if not devices:
@@ -113,9 +86,7 @@ def _robot_hash(robot: str) -> str:
 
 def provenance(spec, timing: Mapping, devices=None) -> dict:
     """netCDF-safe attributes: spec text, versions, git revision, device, seed, timing."""
-    import capjax
-    from capjax import sweep
-    build = sweep.build_info(spec.plant)
+    build = build_info(spec.plant)
     attrs = {
         "title": f"capjax sweep {spec.name!r}",
         "description": spec.description,
@@ -129,7 +100,7 @@ def provenance(spec, timing: Mapping, devices=None) -> dict:
         "standing_time_s": float(spec.config.standing_time),
         "step_time_s": float(spec.gait.step_time),
         "t_ss_s": float(spec.gait.t_ss),
-        "capjax_version": capjax.__version__,
+        "capjax_version": __version__,
         "jax_version": _version("jax"),
         "jaxlib_version": _version("jaxlib"),
         "numpy_version": _version("numpy"),
@@ -143,7 +114,7 @@ def provenance(spec, timing: Mapping, devices=None) -> dict:
         **({"robot_model_sha256": _robot_hash(spec.robot)} if spec.plant == "mjx" else {}),
         "git_revision": build["revision"],
         # the study and the package sources: what a rerun compares before reusing a file
-        "study": sweep.study_hash(spec),
+        "study": study_hash(spec),
         "capjax_code": build["code"],
         "device": _device_string(devices),
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -289,9 +260,9 @@ def same_closed_loop(a: xr.Dataset, b: xr.Dataset) -> list[str]:
     """What differs between the closed loops of two results (robot, plant, simulation,
     gait, controller parameters; [] if none): a boundary drawn over a grid must come from
     the same loop (its axes and pushes may differ)."""
-    from capjax import sweep
+    from capjax.sweep.spec import load_spec  # (the sweep builds results: import it late)
     try:
-        sa, sb = sweep.load_spec(a.attrs["spec"]), sweep.load_spec(b.attrs["spec"])
+        sa, sb = load_spec(a.attrs["spec"]), load_spec(b.attrs["spec"])
     except (KeyError, ValueError) as e:
         return [f"spec unreadable ({e})"]
     out = [k for k in ("robot", "plant", "config", "gait", "params")

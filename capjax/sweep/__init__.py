@@ -115,6 +115,7 @@ fields are :mod:`capjax.records`'.
 """
 
 
+from capjax.build import _BUILD_INFO, build_info, study_hash
 from capjax.errors import ConfigError
 from capjax.records import MJX_RECORD_FIELDS, RECORD_FIELDS, record_fields
 from capjax.sweep._checks import _check_keys, _fmt_allowed, _num
@@ -123,8 +124,7 @@ from capjax.sweep.axes import (DIRECTION_RANGE, PUSH_AXES, STRATEGY_LABELS, STRA
 from capjax.sweep.boundary import find_boundary, run_boundary
 from capjax.sweep.grid import Grid, _broadcast_params, _set_path
 from capjax.sweep.mjx_setup import MjxSweepConfig, cpu_mjx_max_per_device, mjx_plant, plant_of
-from capjax.sweep.outdir import (_BUILD_INFO, OUT_FORMAT, _atomic_write, _check_writable,
-                                 _discard, build_info, out_dir_lock, study_hash)
+from capjax.sweep.outdir import OUT_FORMAT, _atomic_write, _check_writable, _discard, out_dir_lock
 from capjax.sweep.run import SweepInterrupted, run_sweep
 from capjax.sweep.runner import (ACCEL_CHUNKS, DEFAULT_CHUNK, DEFAULT_CHUNKS, MEMORY_FRACTION,
                                  Runner, _batch_fn, _devices, _precision, choose_chunk,

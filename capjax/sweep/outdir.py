@@ -4,7 +4,6 @@ files, build identity and atomic writes."""
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import re
@@ -16,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from capjax.build import build_info, study_hash
 from capjax.errors import OutDirError
 from capjax.sweep.runner import effective_chunk
 from capjax.sweep.spec import SweepSpec, _canon
@@ -36,7 +36,6 @@ OUT_FORMAT = 2
 _OWNED_FILES = ("spec.toml", "sweep.json", "results.nc", "boundary.nc")
 #: Room kept free beyond the chunks and results.nc (the figures: a few MB).
 SPACE_MARGIN = 16 * 2**20
-_BUILD_INFO: dict[str, dict] = {}
 _LOCKS: dict[str, Any] = {}
 
 
@@ -45,38 +44,6 @@ def _warn(msg: str) -> None:
 
     from capjax.errors import CapjaxWarning
     warnings.warn(msg, CapjaxWarning, stacklevel=3)
-
-
-def study_hash(spec: SweepSpec) -> str:
-    """The identity of a study: a hash of its canonical spec (key order and layout of the
-    file do not matter, every value does)."""
-    return hashlib.sha256(spec.to_json().encode()).hexdigest()[:16]
-
-
-def _code_hash() -> str:
-    # the sources as imported, so that an edited (dirty) tree is not taken for its commit
-    root = Path(__file__).resolve().parents[1]  # the capjax package
-    h = hashlib.sha256()
-    for f in sorted(root.rglob("*")):
-        if f.suffix in (".py", ".toml") and "__pycache__" not in f.parts and f.is_file():
-            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
-
-
-def build_info(plant: str = "lipm") -> dict[str, str]:
-    """What produced a chunk: capjax version, ``code`` (hash of the package's sources), JAX
-    (and for ``plant = "mjx"`` MuJoCo) versions, and the git ``revision`` (recorded only)."""
-    if plant not in _BUILD_INFO:
-        import capjax
-        from capjax import results
-        info = {"capjax": capjax.__version__, "code": _code_hash(),
-                "jax": results._version("jax"), "jaxlib": results._version("jaxlib")}
-        if plant == "mjx":
-            info.update(mujoco=results._version("mujoco"),
-                        mujoco_mjx=results._version("mujoco-mjx"))
-        info["revision"] = results._git_revision()
-        _BUILD_INFO[plant] = info
-    return dict(_BUILD_INFO[plant])
 
 
 def _build_diff(old: Mapping, new: Mapping) -> list[str]:
