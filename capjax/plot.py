@@ -44,7 +44,7 @@ _PHASE_DIMS = ("support", "phase", "onset", "step")
 STRATEGY_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#9b59b6", "#d62728")
 COMBO_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#2ca089", "#c39bd3", "#8e7cc3",
                 "#b7950b", "#6c3483", "#d62728")
-OUTCOME_COLORS = ("#a6d96a", "#fee08b", "#f46d43", "#7f0000")
+OUTCOME_COLORS = ("#a6d96a", "#fee08b", "#f46d43", "#7f0000", "#6baed6")
 DIVERGED_COLOR = "#000000"
 
 plt.rcParams.update({"font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10,
@@ -439,9 +439,15 @@ def plot_strategy_map(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     def draw(ax, xe, ye, z):
         return ax.pcolormesh(xe, ye, z, cmap=cmap, norm=norm, shading="flat")
 
+    th = results.engagement_thresholds(ds)
+    am = results.am_measure(ds)
+    title = ("strategy needed\n(above the unpushed cells: shift > "
+             f"{1e3 * th['step_shift']:.0f} mm, step time > {1e3 * th['time_shortened']:.0f} ms, "
+             f"{'AM request' if am == 'am_request' else 'CMP offset'} > {1e3 * th[am]:.0f} mm)")
+
     def legend(fig, axs, m):
         _category_legend(fig, cat.values, results.STRATEGY_CATEGORIES, STRATEGY_COLORS,
-                         title="strategy needed")
+                         title=title)
 
     return _plane_figure(ds, results.strategy_used, draw, stem,
                          "Strategy the controller needed", formats, legend)
@@ -490,6 +496,8 @@ def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
         axs[1].plot(x, g("time_shortened", 1e3), ls, color="C1", label="shortened" + lab)
         axs[1].plot(x, g("time_extended", 1e3), ls, color="C2", label="extended" + lab)
         axs[2].plot(x, g("cmp_offset", 100), ls, color="C4", label="CMP offset" + lab)
+        if "am_request" in line:  # (the request for balance; the offset has the return law)
+            axs[2].plot(x, g("am_request", 100), ls, color="C5", label="AM request" + lab)
         axs[3].plot(x, g("margin", 100), ls, color="C3", label="margin" + lab)
         if ci == 0:
             cat = results.strategy_combination(line).values
@@ -497,7 +505,7 @@ def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
             band_codes = sorted(set(cat.tolist()) - {-1})
     axs[0].set_ylabel("step shift (cm)")
     axs[1].set_ylabel("step-time change (ms)")
-    axs[2].set_ylabel("CMP offset (cm)")
+    axs[2].set_ylabel("CMP offset (cm)" if "am_request" not in sub else "CMP offset,\nAM request (cm)")
     axs[3].set_ylabel("min. capturability\nmargin (cm)")
     axs[3].axhline(0, color="k", lw=0.8)
     lo = np.nanmin(sub["margin"].values * 100) if np.isfinite(sub["margin"].values).any() else -1

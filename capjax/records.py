@@ -40,7 +40,21 @@ class Record:
     step_shift: jax.Array = _field("m", "largest landing shift from the plan")
     time_shortened: jax.Array = _field("s", "largest step-time shortening")
     time_extended: jax.Array = _field("s", "largest step-time extension")
-    cmp_offset: jax.Array = _field("m", "largest CMP offset (angular momentum)")
+    cmp_offset: jax.Array = _field("m", "largest CMP offset (angular momentum), the posture "
+                                   "limiter's return to the reference posture included")
+    am_request: jax.Array = _field("m", "largest CMP offset requested for balance (Eq. 33, "
+                                   "before the posture limit; no return law)")
+    push_step: jax.Array = _field("", "lift-offs before the push onset (the step then in "
+                                  "progress is the first step after the push)")
+    shift_step1: jax.Array = _field("m", "landing shift from the plan of the first step after "
+                                    "the push onset (the step in progress at the onset)")
+    shift_step2: jax.Array = _field("m", "landing shift from the plan of the second step after "
+                                    "the push onset")
+    time_change_step1: jax.Array = _field("s", "step-time change of the first step after the "
+                                          "push onset, signed (> 0 extended, < 0 shortened; "
+                                          "the value of largest magnitude)")
+    time_change_step2: jax.Array = _field("s", "step-time change of the second step after the "
+                                          "push onset, signed as time_change_step1")
     theta_max: jax.Array = _field("rad", "largest root posture angle")
     n_steps: jax.Array = _field("", "lift-offs")
     diverged: jax.Array = _field("", "non-finite state: rollout invalid, excluded from aggregates")
@@ -66,10 +80,18 @@ MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
                              "planned one (> 0: late)"),
     "liftoff_delay": ("s", "largest delay from the planned lift-off to the unloading of the "
                            "old support sole"),
+    "cp_outside": ("m", "measured capture point's distance outside the box around both soles "
+                        "at the last tick before a fall or the end (0: inside)"),
+    "unsettled": ("", "ended upright but with cp_outside above settle_distance: still falling "
+                      "when the rollout stopped (counted in fell)"),
+    "fall_motion_completed": ("", "fall mode entered and ended in the fall posture (joints "
+                                  "within 0.1 rad) with the torso below fall_tilt: a "
+                                  "controlled crouch"),
 }
 _MJX_DOCS = {
     "fell": "fall (a non-foot geom touched the floor, the COG sank below fall_com_ratio "
-            "of its nominal height, or the torso tilted past fall_tilt)",
+            "of its nominal height, the torso tilted past fall_tilt, or the rollout ended "
+            "unsettled)",
     "theta_max": "largest measured root tilt",
 }
 
@@ -91,19 +113,34 @@ def initial_record_fields(dtype):
     return dict(fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
                 lead_time=nan, margin=jnp.asarray(MARGIN_UNSET, dtype), zmp_saturation=zero,
                 step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
+                am_request=zero, push_step=jnp.asarray(0, jnp.int32), shift_step1=zero,
+                shift_step2=zero, time_change_step1=zero, time_change_step2=zero,
                 theta_max=zero, n_steps=jnp.asarray(0, jnp.int32), diverged=jnp.asarray(False))
 
 
-def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_abs, steps):
+def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_abs, steps,
+                         step_index, onset):
     """The per-tick reductions of :class:`Record`'s fields (shared with the full-body plant).
 
     live: records still update (no fall, no divergence yet). fell_now / diverged_now: the
-    events of this tick. time: s. theta_abs: (2,) abs(posture) (rad). steps: lift-offs.
+    events of this tick. time: s. theta_abs: (2,) abs(posture) (rad). steps: lift-offs
+    after this tick; step_index: lift-offs before it (the step ``cmd`` plans). onset: the
+    push onset (s).
     """
     detect_now = live & cmd.detected & ~rec.detected
 
     def upd(old, new):
         return jnp.where(live, new, old)
+
+    # Steps counted from the push: the one in progress at the onset is the first.
+    pushed = time >= onset
+    push_step = jnp.where(pushed, rec.push_step, step_index).astype(jnp.int32)
+    k = step_index - push_step
+    shift = _norm(cmd.target - cmd.nominal)
+
+    def per_step(old, new, j, signed=False):
+        grow = jnp.abs(new) > jnp.abs(old) if signed else new > old
+        return upd(old, jnp.where(pushed & (k == j) & grow, new, old))
 
     sat = jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp))
     return dict(
@@ -118,6 +155,13 @@ def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_
         time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),
         time_extended=upd(rec.time_extended, jnp.maximum(rec.time_extended, cmd.time_shift)),
         cmp_offset=upd(rec.cmp_offset, jnp.maximum(rec.cmp_offset, jnp.max(jnp.abs(cmd.dcmp)))),
+        am_request=upd(rec.am_request, jnp.maximum(rec.am_request,
+                                                   jnp.max(jnp.abs(cmd.dcmp_request)))),
+        push_step=push_step,
+        shift_step1=per_step(rec.shift_step1, shift, 0),
+        shift_step2=per_step(rec.shift_step2, shift, 1),
+        time_change_step1=per_step(rec.time_change_step1, cmd.time_shift, 0, signed=True),
+        time_change_step2=per_step(rec.time_change_step2, cmd.time_shift, 1, signed=True),
         theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(theta_abs))),
         n_steps=steps,
         diverged=rec.diverged | diverged_now,

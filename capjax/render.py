@@ -75,12 +75,17 @@ def trajectory(config, params, gait, push) -> dict:
 def outcome(record: dict) -> str:
     """The record of one rollout in words: recovered or fell (at t s), and the detection."""
     fell = bool(record["fell"])
-    if fell and "t_fall" in record and np.isfinite(float(record["t_fall"])):
+    if bool(record.get("unsettled", False)):
+        s = (f"fell: still falling at the end (capture point "
+             f"{100 * float(record['cp_outside']):.0f} cm outside the soles)")
+    elif fell and "t_fall" in record and np.isfinite(float(record["t_fall"])):
         s = f"fell at {float(record['t_fall']):.2f} s"
     else:
         s = "fell" if fell else "recovered"
     if bool(record.get("detected", False)):
         s += f", fall detected at {float(record['t_detect']):.2f} s"
+    if bool(record.get("fall_motion_completed", False)):
+        s += ", fall motion completed (crouched in the fall posture)"
     return s
 
 

@@ -41,7 +41,8 @@ __all__ = [
 STRATEGY_CATEGORIES = ("ZMP only", "step position", "step timing", "angular momentum",
                        "fall detected")
 #: Codes of :func:`outcome` (-1: diverged).
-OUTCOMES = ("recovered", "recovered, fall detected", "fell, detected", "fell, undetected")
+OUTCOMES = ("recovered", "recovered, fall detected", "fell, detected", "fell, undetected",
+            "fall motion completed")
 
 _BOOL_ATTR = "capjax_dtype"
 _INPUTS = {"push_magnitude": ("N", "peak push force"),
@@ -373,22 +374,47 @@ def unpushed_baseline(ds: xr.Dataset, name: str) -> float:
     return max(m, 0.0)
 
 
-def _engaged(ds, dt, shift_tol, cmp_tol):
+#: Default engagement thresholds above the unpushed cells (m): a landing shift of 1 mm;
+#: an angular-momentum *request* (``am_request``, Eq. 33 before the limiter) of 5 mm of CMP
+#: offset, the full-body loop's own threshold for engaging the momentum task
+#: (``MjxConfig.am_request_min``): the realised offset (``cmp_offset``) also holds the
+#: limiter's return to the reference posture, ~3 cm on the full body unpushed.
+SHIFT_TOL, AM_TOL = 1e-3, 5e-3
+
+
+def am_measure(ds: xr.Dataset) -> str:
+    """The record that says the angular momentum was used: ``am_request`` (results
+    written before it: ``cmp_offset``)."""
+    return "am_request" if "am_request" in ds else "cmp_offset"
+
+
+def engagement_thresholds(ds: xr.Dataset, dt: float | None = None, shift_tol: float = SHIFT_TOL,
+                          cmp_tol: float = AM_TOL) -> dict[str, float]:
+    """The thresholds :func:`strategy_used` applies (units of the fields): the tolerance
+    plus the largest value among the unpushed cells."""
     dt = float(ds.attrs.get("dt_s", 0.005)) if dt is None else dt
-    base = lambda k: unpushed_baseline(ds, k)
-    pos = ds["step_shift"] > shift_tol + base("step_shift")
-    tim = ((ds["time_shortened"] > dt + base("time_shortened"))
-           | (ds["time_extended"] > dt + base("time_extended")))
-    am = ds["cmp_offset"] > cmp_tol + base("cmp_offset")
-    return pos, tim, am
+    base = lambda k: unpushed_baseline(ds, k)  # noqa: E731
+    am = am_measure(ds)
+    return {"step_shift": shift_tol + base("step_shift"),
+            "time_shortened": dt + base("time_shortened"),
+            "time_extended": dt + base("time_extended"), am: cmp_tol + base(am)}
 
 
-def strategy_used(ds: xr.Dataset, dt: float | None = None, shift_tol: float = 1e-3,
-                  cmp_tol: float = 1e-3) -> xr.DataArray:
+def _engaged(ds, dt, shift_tol, cmp_tol):
+    th = engagement_thresholds(ds, dt, shift_tol, cmp_tol)
+    am = am_measure(ds)
+    pos = ds["step_shift"] > th["step_shift"]
+    tim = (ds["time_shortened"] > th["time_shortened"]) | (ds["time_extended"] > th["time_extended"])
+    return pos, tim, ds[am] > th[am]
+
+
+def strategy_used(ds: xr.Dataset, dt: float | None = None, shift_tol: float = SHIFT_TOL,
+                  cmp_tol: float = AM_TOL) -> xr.DataArray:
     """Highest strategy each rollout needed, coded as :data:`STRATEGY_CATEGORIES`:
     0 ZMP only, 1 step position (step_shift > ``shift_tol`` = 1 mm), 2 step timing (a
     step time changed by more than one tick ``dt``, s; default the sweep's dt), 3 angular
-    momentum (cmp_offset > ``cmp_tol`` = 1 mm), 4 fall detected; -1 diverged. Where the
+    momentum (the request ``am_request`` > ``cmp_tol`` = 5 mm; :func:`am_measure`), 4 fall
+    detected; -1 diverged. Where the
     sweep has unpushed cells (size 0), each threshold is taken above their largest value
     (:func:`unpushed_baseline`; 0 for the LIPM, a few cm of CMP offset on the full body)."""
     pos, tim, am = _engaged(ds, dt, shift_tol, cmp_tol)
@@ -409,8 +435,8 @@ COMBINATIONS = ("ZMP only", "position", "timing", "position + timing", "AM",
                 "position + AM", "timing + AM", "position + timing + AM", "fall detected")
 
 
-def strategy_combination(ds: xr.Dataset, dt: float | None = None, shift_tol: float = 1e-3,
-                         cmp_tol: float = 1e-3) -> xr.DataArray:
+def strategy_combination(ds: xr.Dataset, dt: float | None = None, shift_tol: float = SHIFT_TOL,
+                         cmp_tol: float = AM_TOL) -> xr.DataArray:
     """Which strategies engaged together (thresholds as :func:`strategy_used`):
     bit 0 step position, bit 1 step timing, bit 2 angular momentum (AM); 8 fall
     detected; -1 diverged. Labels: :data:`COMBINATIONS`."""
@@ -424,10 +450,14 @@ def strategy_combination(ds: xr.Dataset, dt: float | None = None, shift_tol: flo
 
 def outcome(ds: xr.Dataset) -> xr.DataArray:
     """Outcome codes (:data:`OUTCOMES`): 0 recovered, 1 recovered but a fall was detected,
-    2 fell and detected, 3 fell undetected; -1 diverged."""
+    2 fell and detected, 3 fell undetected, 4 the fall motion completed (full body: a
+    detection, then a controlled crouch into the fall posture, ``fall_motion_completed``);
+    -1 diverged."""
     fell = ds["fell"].astype(bool)
     det = ds["detected"].astype(bool)
     code = xr.where(fell, xr.where(det, 2, 3), xr.where(det, 1, 0))
+    if "fall_motion_completed" in ds:
+        code = xr.where(ds["fall_motion_completed"].astype(bool), 4, code)
     code = xr.where(ds["diverged"].astype(bool), -1, code).astype(np.int8)
     code.name = "outcome"
     return code

@@ -362,3 +362,38 @@ def test_mujoco_version_from_the_core_wheel(monkeypatch):
     assert results._version("mujoco") == "9.9.9"
     assert results._version("no-such-package-xyz") == "not installed"
 
+
+
+def test_strategy_map_reads_the_am_request_not_the_return_law():
+    """A cell counts as angular momentum only when the *request* exceeds 5 mm above the
+    unpushed cells: the realised CMP offset also holds the limiter's return to the
+    reference posture (a few cm on the full body even unpushed). Outcome code 4 is a
+    completed fall motion."""
+    ds = xr.Dataset({
+        "step_shift": ("impulse", [0.0, 0.0, 0.0, 0.02]),
+        "time_shortened": ("impulse", np.zeros(4)),
+        "time_extended": ("impulse", np.zeros(4)),
+        "cmp_offset": ("impulse", [0.03, 0.04, 0.05, 0.05]),
+        "am_request": ("impulse", [0.001, 0.004, 0.02, 0.0]),
+        "margin": ("impulse", np.zeros(4)),
+        "detected": ("impulse", [False, False, False, True]),
+        "fell": ("impulse", [False, False, False, True]),
+        "fall_motion_completed": ("impulse", [False, False, False, True]),
+        "diverged": ("impulse", np.zeros(4, bool))}, coords={"impulse": [0.0, 5.0, 10.0, 15.0]})
+    np.testing.assert_array_equal(results.strategy_used(ds, dt=0.005).values, [0, 0, 3, 4])
+    th = results.engagement_thresholds(ds, dt=0.005)
+    assert th["am_request"] == pytest.approx(0.006)  # 5 mm above the unpushed 1 mm
+    np.testing.assert_array_equal(results.outcome(ds).values, [0, 0, 0, 4])
+    # results written before the request was recorded: the realised offset
+    old = ds.drop_vars("am_request")
+    np.testing.assert_array_equal(results.strategy_used(old, dt=0.005).values, [0, 3, 3, 4])
+
+
+def test_render_outcome_words_for_an_unsettled_end_and_a_completed_fall_motion():
+    from capjax import render
+    s = render.outcome(dict(fell=True, unsettled=True, cp_outside=0.25, t_fall=4.0,
+                            detected=True, t_detect=3.1))
+    assert s.startswith("fell: still falling at the end") and "25 cm" in s and "3.10 s" in s
+    s = render.outcome(dict(fell=True, t_fall=2.5, detected=True, t_detect=2.0,
+                            fall_motion_completed=True))
+    assert "fall motion completed" in s

@@ -159,7 +159,8 @@ def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
         gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
         rec1 = Record(**update_record_fields(
             rec, cmd, live=live, fell_now=fell_now, diverged_now=diverged_now, time=t_now,
-            theta_abs=jnp.abs(ps.theta), steps=gs_next.steps))
+            theta_abs=jnp.abs(ps.theta), steps=gs_next.steps, step_index=gs.steps,
+            onset=push.onset))
         out = None
         if config.record_trajectory:
             out = dict(time=t_now, com=ps.com, com_vel=ps.com_vel, cp=cmd.cp, zmp=cmd.zmp,

@@ -82,6 +82,8 @@ IMPACT_WINDOW = 0.04
 SANE_COM_SPEED = 30.0
 SANE_COM_HEIGHT = 4.0
 SANE_QVEL = 1.0e3
+#: rad: joints this close to the fall posture at the end complete the fall motion.
+FALL_POSTURE_TOL = 0.1
 
 ROBOT_LOOP_DEFAULTS = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
                            ankle_damping_gain=0.0)
@@ -323,7 +325,10 @@ class MjxRecord(Record):
     End state: cp_outside, how far the measured capture point lies outside the
     axis-aligned box around both soles at the last tick before a fall or the end (m, 0
     inside); unsettled, the rollout ended upright with cp_outside above
-    ``MjxConfig.settle_distance`` (counted in ``fell``, see the module docstring)."""
+    ``MjxConfig.settle_distance`` (counted in ``fell``, see the module docstring);
+    fall_motion_completed, the fall mode was entered and the rollout ended in the fall
+    posture (every joint within ``FALL_POSTURE_TOL`` of it) with the torso tilted less
+    than ``fall_tilt``: a controlled crouch, not a topple."""
 
     t_touch: jax.Array
     detect_to_touch: jax.Array
@@ -338,6 +343,7 @@ class MjxRecord(Record):
     liftoff_delay: jax.Array
     cp_outside: jax.Array
     unsettled: jax.Array
+    fall_motion_completed: jax.Array
 
 
 def cp_outside_soles(cp, sole_xy, sole):
@@ -513,7 +519,8 @@ class MjxPlant:
                              zmp_error=zero, slip=zero, forward_distance=zero,
                              fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
                              touchdown_error=zero, liftoff_delay=zero, cp_outside=zero,
-                             unsettled=jnp.asarray(False))
+                             unsettled=jnp.asarray(False),
+                             fall_motion_completed=jnp.asarray(False))
             pts0 = est_lib.estimate(mx, d0, ec, layout, w).sole_points
             sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
                                        correction=jnp.zeros(3))
@@ -735,7 +742,8 @@ class MjxPlant:
                 rec1 = MjxRecord(
                     **update_record_fields(rec, cmd, live=live, fell_now=fell_now,
                                            diverged_now=diverged_now, time=time,
-                                           theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps),
+                                           theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps,
+                                           step_index=gs.steps, onset=push.onset),
                     t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
                     detect_to_touch=rec.detect_to_touch,
                     zmp_error=rec.zmp_error,
@@ -752,6 +760,8 @@ class MjxPlant:
                     cp_outside=upd(rec.cp_outside, cp_outside_soles(e.cp, e.sole_pos[:, :2],
                                                                     params.sole)),
                     unsettled=rec.unsettled,
+                    # (the torso tilt at this tick; read at the end)
+                    fall_motion_completed=jnp.max(jnp.abs(e.torso_tilt)) < config.fall_tilt,
                 )
                 ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, torso_rate_f=rate_f, am_level=level,
                                 l_ref=l_ref, t_fall_mode=t_fm,
@@ -791,7 +801,10 @@ class MjxPlant:
             corr = (n * scm - sc * sm) / jnp.sqrt(jnp.maximum(var_c * var_m, 1e-30))
             # (an upright rollout whose capture point is out of reach at the end is falling)
             unsettled = ~rec.fell & ~rec.diverged & (rec.cp_outside > config.settle_distance)
+            crouched = (~jnp.isnan(ls.t_fall_mode) & rec.fall_motion_completed & ~rec.diverged
+                        & (rec.fall_posture_error < FALL_POSTURE_TOL))
             rec = rec.replace(unsettled=unsettled, fell=rec.fell | unsettled,
+                              fall_motion_completed=crouched,
                               t_fall=jnp.where(unsettled, jnp.asarray(n_ticks * dt, dtype),
                                                rec.t_fall))
             rec = rec.replace(

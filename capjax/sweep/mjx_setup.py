@@ -107,7 +107,9 @@ def _mjx_setup(robot: str, table):
         raise ConfigError("simulation.fall_distance is a setting of plant 'lipm': with plant "
                           "'mjx' a fall is a non-foot geom touching the floor or the COG "
                           "below simulation.fall_com_ratio (default 0.3) of its height or the "
-                          "torso tilted past simulation.fall_tilt (default 1 rad)")
+                          "torso tilted past simulation.fall_tilt (default 1 rad), or a "
+                          "rollout that ends with its capture point more than "
+                          "simulation.settle_distance (default 0.1 m) outside the soles")
     if sim.pop("dtype", "float32") != "float32":
         raise ConfigError("simulation.dtype: plant 'mjx' runs in float32 only; drop the key")
     if "dt" in sim:
