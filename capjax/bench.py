@@ -476,8 +476,8 @@ def _solver(plant):
 
 
 def main(argv=None) -> None:
-    from capjax import parallel
-    parallel.use_all_cpu_cores()
+    from capjax import settings
+    settings.configure_defaults()
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(ap)

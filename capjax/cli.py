@@ -657,8 +657,10 @@ def main(argv=None) -> int:
     named on stderr, 3 stopped by --max-chunks, 130 Ctrl-C)."""
     command = None
     try:
-        from capjax import parallel
-        parallel.use_all_cpu_cores()  # before JAX starts its backends
+        from capjax import parallel, settings
+        # the same settings as `import capjax` (every CPU core a device, before JAX starts
+        # its backends; the compile cache below, once --compile-cache is known)
+        settings.configure_defaults()
         args = build_parser().parse_args(argv)
         command = args.command
         # several hosts (a no-op without --coordinator or CAPJAX_COORDINATOR)
@@ -682,7 +684,8 @@ def main(argv=None) -> int:
             warnings.showwarning = show
             try:
                 if hasattr(args, "compile_cache"):  # the commands that compile
-                    parallel.use_compile_cache(args.compile_cache)
+                    settings.configure(compile_cache=True if args.compile_cache is None
+                                       else args.compile_cache, _name="--compile-cache")
                 if args.command == "bench":
                     from capjax import bench
                     bench.run(args)

@@ -163,7 +163,7 @@ def default_compile_cache_dir() -> str:
     return os.path.join(base, "capjax", "xla")
 
 
-def use_compile_cache(setting: str | None = None) -> str | None:
+def use_compile_cache(setting: str | None = None, name: str = "--compile-cache") -> str | None:
     """Keep compiled XLA executables on disk between processes (JAX's persistent cache).
 
     ``setting``: a directory, or ``"off"``; None: ``$CAPJAX_COMPILE_CACHE``, else JAX's own
@@ -171,8 +171,9 @@ def use_compile_cache(setting: str | None = None) -> str | None:
     directory in use (None: off). Must run before the process's first compile: JAX fixes
     the cache at its first compile. A second run of the embedded default full-body sweep on
     a 2-core CPU: plant setup 11.9 -> 3.8 s, compile 41.0 -> 14.4 s (the cache holds only
-    XLA's part; tracing remains); on an H100 the 10,000-push sweep 44.0 -> 29.7 s."""
-    source = "--compile-cache"
+    XLA's part; tracing remains); on an H100 the 10,000-push sweep 44.0 -> 29.7 s.
+    ``name``: how an error names an explicit ``setting``."""
+    source = name
     if setting is None:
         for var in ("CAPJAX_COMPILE_CACHE", "JAX_COMPILATION_CACHE_DIR"):
             if os.environ.get(var):

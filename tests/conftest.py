@@ -9,6 +9,13 @@ jax.config.update("jax_enable_x64", True)
 # The command's persistent compilation cache (on by default for users) stays off in tests
 # run in this process; test_cli's cache test turns it on in subprocesses of its own.
 os.environ.setdefault("CAPJAX_COMPILE_CACHE", "off")
+# Tests in this process run on one CPU device, as they were written (``import capjax``
+# would ask for one per core); the commands the tests start in subprocesses keep capjax's
+# default (every core), so the variable is set for the import only.
+if "CAPJAX_CPU_DEVICES" not in os.environ:
+    os.environ["CAPJAX_CPU_DEVICES"] = "1"
+    import capjax  # noqa: E402,F401
+    del os.environ["CAPJAX_CPU_DEVICES"]
 
 
 @pytest.fixture(scope="session")
