@@ -58,6 +58,17 @@ def _add_plant_option(p: argparse.ArgumentParser) -> None:
                         "plant instead of its own")
 
 
+def _add_override_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", dest="sets",
+                   help="set one spec field (repeatable), a dotted path and a TOML literal, "
+                        "e.g. --set simulation.duration=6 --set "
+                        "params.stride_limits.forward=0.35 --set push.support=left; applied "
+                        "after --params, checked as the spec, recorded in spec.toml")
+    p.add_argument("--params", type=Path, default=None, metavar="TUNED.toml",
+                   help="merge the [params] table of this file (tuned.toml of `capjax "
+                        "tune`) over the spec's [params]")
+
+
 def _count(text: str) -> int:
     """An argparse type: an integer >= 0 (argparse names the option in its error)."""
     try:
@@ -134,6 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="discard what --out holds of an earlier sweep (spec.toml, sweep.json, "
                         "chunks, results.nc, boundary.nc) and start over; without it a "
                         "directory of another study or capjax build is refused")
+    _add_override_options(p)
     p.add_argument("--no-boundary", action="store_true", help="skip the [boundary] bisection")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
 
@@ -149,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default: results/<spec name>)")
     p.add_argument("--tol", type=float, default=None,
                    help="tolerance (N s or N), overrides boundary.tol")
+    _add_override_options(p)
     _add_run_options(p)
     p.add_argument("--no-plots", action="store_true", help="write no figures")
 
@@ -167,6 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default: results/<spec name>)")
     p.add_argument("--steps", type=int, default=None, metavar="N",
                    help="optimiser steps (default: tune.steps of SPEC)")
+    _add_override_options(p)
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="shard the training batch over the first N devices (default: all)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -205,6 +219,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-gl", action="store_true", help="matplotlib views only (no OpenGL)")
     p.add_argument("--no-video", action="store_true",
                    help="run the rollout and print its outcome only (no video)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar over the frames")
+    _add_override_options(p)
     _add_cache_option(p)
 
     p = sub.add_parser("plot", help="figures of a results.nc (and boundary.nc beside it)",
@@ -266,14 +282,26 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _load(spec_arg, plant=None, default_plant=None):
+def _load(spec_arg, plant=None, default_plant=None, args=None):
     from capjax import sweep
     if spec_arg is None:
-        return sweep.default_spec(plant or default_plant)
-    spec = sweep.load_spec(spec_arg)
-    if plant is not None and plant != spec.plant:
-        spec = sweep.load_spec({**spec.raw, "plant": plant})
-    return spec
+        raw = sweep.read_spec(sweep.default_spec_text(plant or default_plant))
+    else:
+        raw = sweep.read_spec(spec_arg)
+        if plant is not None and plant != raw.get("plant", "lipm"):
+            raw = {**raw, "plant": plant}
+    return sweep.load_spec(_overridden(raw, args))
+
+
+def _overridden(raw, args):
+    """``raw`` with ``--params FILE`` and each ``--set PATH=VALUE`` of ``args`` applied (the
+    spec parser then checks them as any spec value)."""
+    from capjax import sweep
+    sets, pfile = getattr(args, "sets", None) or [], getattr(args, "params", None)
+    if not sets and pfile is None:
+        return raw
+    params = sweep.read_params_file(pfile) if pfile is not None else None
+    return sweep.apply_overrides(raw, sets, params)
 
 
 def _out_dir(args, spec) -> Path:
@@ -378,7 +406,7 @@ def cmd_sweep(args) -> int:
     import contextlib
 
     from capjax import parallel, sweep
-    spec = _load(args.spec, args.plant)
+    spec = _load(args.spec, args.plant, args=args)
     out = _out_dir(args, spec)
     # one writer per out dir for the whole command (chunks, results, boundary, figures)
     with sweep.out_dir_lock(out) if parallel.is_writer() else contextlib.nullcontext():
@@ -460,7 +488,7 @@ def _sweep(args, spec, out) -> int:
 
 def cmd_boundary(args) -> int:
     from capjax import sweep
-    spec = _load(args.spec, args.plant, default_plant="lipm")
+    spec = _load(args.spec, args.plant, default_plant="lipm", args=args)
     if spec.boundary is None:
         from capjax.errors import ConfigError
         raise ConfigError(f"spec {spec.name!r} has no [boundary] table")
@@ -492,7 +520,8 @@ def _boundary(args, spec, out) -> int:
 
 def cmd_tune(args) -> int:
     from capjax import plot, results, tune
-    spec = tune.load_tune_spec(args.spec)
+    from capjax import sweep
+    spec = tune.load_tune_spec(_overridden(sweep.read_spec(args.spec), args))
     out = args.out if args.out is not None else Path("results") / spec.name
     out.mkdir(parents=True, exist_ok=True)
     n = spec.sweep.grid().n_cells
@@ -542,7 +571,8 @@ def cmd_render(args) -> int:
             sel[k] = v
         # the sweep's own spec (its [simulation], [params], [gait], [push], plant, robot):
         # the replay is the sweep's rollout of that cell
-        spec, params, push = render.cell_inputs(args.results, sel)
+        spec, params, push = render.cell_inputs(args.results, sel,
+                                                 overrides=lambda raw: _overridden(raw, args))
     else:
         if args.cell:
             raise ConfigError("--cell needs a RESULTS.nc")
@@ -553,7 +583,7 @@ def cmd_render(args) -> int:
                         "support": args.support, "step": 0},
                "axes": {"impulse": {"values": [args.impulse]}}}
         raw["params"] = {"strategies": {"fall_mode": 1.0 if args.fall_mode else 0.0}}
-        spec = sweep.load_spec(raw)
+        spec = sweep.load_spec(_overridden(raw, args))
         spec.grid().validate()
         params, push = render.spec_cell(spec, 0)
     plant, robot, duration = spec.plant, spec.robot, spec.config.duration
@@ -564,7 +594,7 @@ def cmd_render(args) -> int:
     print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
           f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
           f"{float(push.onset):.2f} s", flush=True)
-    traj = render.trajectory(spec.config, params, spec.gait, push)
+    traj = render.trajectory(spec.config, params, spec.gait, push, announce=True)
     rec = traj["record"]
     print(f"outcome: {render.outcome(rec)} (margin {float(rec['margin']):.4g} m, "
           f"{int(rec['n_steps'])} steps)", flush=True)
@@ -572,7 +602,8 @@ def cmd_render(args) -> int:
         return 0
     out = render.render_video(traj, args.out, robot=robot if plant == "mjx" else None,
                               fps=args.fps, max_frames=args.max_frames, width=w, height=h,
-                              gl=False if args.no_gl else None)
+                              gl=False if args.no_gl else None,
+                              progress=not args.no_progress)
     print(f"wrote {out}")
     return 0
 

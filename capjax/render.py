@@ -33,7 +33,7 @@ STRATEGY_NAMES = ("ZMP", "ZMP saturated", "step position", "step timing", "angul
 
 # ---- the rollout ----------------------------------------------------------------------------
 
-def trajectory(config, params, gait, push) -> dict:
+def trajectory(config, params, gait, push, announce: bool = False) -> dict:
     """Per-tick arrays (NumPy) of one rollout with ``record_trajectory`` on.
 
     ``config``: a spec's plant config (``spec.config``: a :class:`capjax.LipmConfig` or a
@@ -41,8 +41,11 @@ def trajectory(config, params, gait, push) -> dict:
     rollout: the same ``[simulation]`` settings, solver, dtype and input casting.
     ``params``/``gait``: ControllerParams and GaitParams (scalar leaves); ``push``: a
     :class:`capjax.Push` of scalars. ``out["record"]`` is the rollout's record.
+    ``announce``: print a line before the compile (with its usual length) and the compile
+    and run times after (a full-body compile is otherwise minutes of silence).
     """
     import dataclasses
+    import time
 
     import jax
 
@@ -54,6 +57,12 @@ def trajectory(config, params, gait, push) -> dict:
     # float32 constants meet float64 state), inputs cast to the plant's dtype
     dtype = np.dtype(config.dtype)
     cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, dtype), t)
+    say = (lambda m: print(m, flush=True)) if announce else (lambda m: None)
+    t0 = time.perf_counter()
+    say("compiling the rollout " + ("of the full-body closed loop (plant setup and compile "
+                                    "30-120 s on a CPU; a cached executable is reused)"
+                                    if mjx else "of the LIPM closed loop (a few seconds)")
+        + " ...")
     with sweep._precision(config):
         if mjx:
             pl = sweep.mjx_plant(config.robot, config.solver)
@@ -62,8 +71,13 @@ def trajectory(config, params, gait, push) -> dict:
             import capjax as cj
             cfg = dataclasses.replace(config, record_trajectory=True)
             fn = lambda p, g, q: cj.simulate(p, g, q, cfg)
-        rec, traj = jax.jit(fn)(cast(params), cast(gait), cast(push))
+        args = (cast(params), cast(gait), cast(push))
+        compiled = jax.jit(fn).lower(*args).compile()
+        t1 = time.perf_counter()
+        say(f"compiled in {t1 - t0:.1f} s; running the rollout ...")
+        rec, traj = compiled(*args)
         traj, rec = jax.device_get((traj, rec))
+        say(f"ran in {time.perf_counter() - t1:.1f} s")
     out = {k: np.asarray(v) for k, v in traj.items()}
     if "sole_pos" in out:  # full body
         out["feet"] = out["sole_pos"][..., :2]
@@ -257,13 +271,14 @@ class _GLView:
 
 def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: int = 25,
                  max_frames: int | None = None, width: int = 480, height: int = 400,
-                 gl: bool | None = None) -> Path:
+                 gl: bool | None = None, progress: bool = False) -> Path:
     """Write the video of a :func:`trajectory` to ``out`` (.gif or .mp4); returns the path.
 
     ``robot``: the robot's name for the full-body views (None: top view only, e.g. for the
     LIPM plant). ``fps``: frames per second of simulated time shown in real time;
     ``max_frames`` caps the frame count (the rollout's start is kept). ``gl``: force the
     MuJoCo 3-D view on (error if impossible) or off; default: use it if it works.
+    ``progress``: a line with the frame count, then a progress bar over the frames.
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -335,23 +350,36 @@ def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: 
             plt.close(fig)
             raise ConfigError("MP4 needs ffmpeg on the PATH; write a .gif instead")
         writer = animation.FFMpegWriter(fps=fps, bitrate=2400)
-    anim.save(out, writer=writer, dpi=fig.dpi)  # (not savefig.dpi: frames of the stated size)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        print(f"rendering {len(idx)} frames -> {out} ...", flush=True)
+        bar = tqdm(total=len(idx), unit="frame", desc="render", dynamic_ncols=True)
+    try:
+        anim.save(out, writer=writer, dpi=fig.dpi,  # (not savefig.dpi: frames of the stated size)
+                  progress_callback=(lambda i, n: bar.update(1)) if bar is not None else None)
+    finally:
+        if bar is not None:
+            bar.close()
     plt.close(fig)
     return out
 
 
 # ---- a rollout or a sweep cell --------------------------------------------------------------
 
-def cell_inputs(results_path: str | Path, selection: dict[str, str]):
+def cell_inputs(results_path: str | Path, selection: dict[str, str], overrides=None):
     """(spec, ControllerParams, Push) of one cell of a sweep's results.nc: ``selection``
     maps each dimension to a coordinate value (a grid value to float round-off, else an
     error naming the range and the nearest values; strings exact) or
-    ``#k`` (index); unset dimensions of size 1 are taken, others are an error."""
+    ``#k`` (index); unset dimensions of size 1 are taken, others are an error.
+    ``overrides``: a function of the sweep's raw spec mapping to the one to replay (the
+    command's ``--set``/``--params``)."""
     from capjax import results, sweep
     ds = results.load_results(results_path)
     if "spec" not in ds.attrs:
         raise ConfigError(f"{results_path} has no spec attribute: not a capjax sweep result")
-    spec = sweep.load_spec(ds.attrs["spec"])
+    raw = sweep.read_spec(ds.attrs["spec"])
+    spec = sweep.load_spec(overrides(raw) if overrides is not None else raw)
     grid = spec.grid() if ds.attrs.get("kind") != "boundary" else None
     if grid is None:
         raise ConfigError("render a cell of a sweep's results.nc (not boundary.nc)")

@@ -58,12 +58,18 @@ def _frames(path):
         return im.n_frames, im.size
 
 
-def test_render_lipm_rollout_and_bad_output(tmp_path):
+def test_render_lipm_rollout_and_bad_output(tmp_path, capsys):
     out = tmp_path / "lipm.gif"
     assert cli.main(["render", "--plant", "lipm", "--impulse", "30", "--duration", "2.0",
                      "--out", str(out), "--max-frames", "4", "--fps", "10"]) == 0
     n, size = _frames(out)
     assert n == 4 and size[0] > 200
+    # said before the compile, with its time after; the frames counted (issue 20)
+    text = capsys.readouterr()
+    lines = text.out
+    assert lines.index("compiling the rollout of the LIPM closed loop") < lines.index(
+        "compiled in ") < lines.index("ran in ") < lines.index("rendering 4 frames")
+    assert "4/4" in text.err  # the frame bar
     assert cli.main(["render", "--plant", "lipm", "--out", str(tmp_path / "x.avi")]) == 2
 
 

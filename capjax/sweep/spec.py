@@ -205,6 +205,86 @@ def load_spec(source: str | Path | Mapping[str, Any]) -> SweepSpec:
     return _build_spec(read_spec(source))
 
 
+# ---- command-line overrides (--set PATH=VALUE, --params FILE) -------------------------------
+
+def _override_keys(path: str) -> list[str]:
+    """The keys of a dotted spec path (TOML's own key syntax: ``a.b``, ``tune.params."t_min"``)."""
+    try:
+        t = tomllib.loads(f"{path} = 0")
+    except tomllib.TOMLDecodeError:
+        raise ConfigError(f"--set {path!r}: not a dotted spec path (write e.g. "
+                          f"simulation.duration=6 or params.stride_limits.forward=0.35)") from None
+    keys = []
+    while isinstance(t, dict):
+        (k, t), = t.items()
+        keys.append(k)
+    return keys
+
+
+def _set_value(text: str):
+    """A TOML literal (number, boolean, string, array, inline table); anything that is not
+    one is taken as a bare string (``--set push.support=left``)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text.strip()
+
+
+def _merge(dst: dict, src: Mapping, where: str) -> None:
+    for k, v in src.items():
+        if isinstance(v, Mapping) and isinstance(dst.get(k), Mapping):
+            dst[k] = dict(dst[k])
+            _merge(dst[k], v, f"{where}.{k}")
+        else:
+            dst[k] = _plain(v)
+
+
+def read_params_file(path: str | Path) -> dict:
+    """The ``[params]`` table of a TOML file (``tuned.toml`` as ``capjax tune`` writes it, or
+    any spec). ConfigError if the file is missing, not TOML or has no ``[params]`` table."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"--params {p}: no such file")
+    try:
+        t = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"--params {p}: not valid TOML ({e})") from e
+    if not isinstance(t.get("params"), Mapping):
+        raise ConfigError(f"--params {p}: no [params] table (capjax tune writes one to "
+                          f"tuned.toml; allowed keys: {_fmt_allowed(_TOP_KEYS)} with params)")
+    return _plain(t["params"])
+
+
+def apply_overrides(raw: Mapping[str, Any], sets=(), params: Mapping | None = None) -> dict:
+    """``raw`` (a spec's source mapping, not changed) with ``params`` merged over its
+    ``[params]`` table, then each ``sets`` item ``"dotted.path=value"`` (value a TOML
+    literal) set, in order. The result is parsed as any spec, so each range and key check
+    applies, and it is the spec's ``raw`` (written to spec.toml, compared on resume).
+    ConfigError for an item without ``=`` or a path through a value."""
+    out = json.loads(json.dumps(_plain(dict(raw))))  # a deep copy (spec tables are JSON-able)
+    if params:
+        out["params"] = dict(out.get("params") or {})
+        _merge(out["params"], params, "params")
+    for item in sets:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r}: write PATH=VALUE, e.g. simulation.duration=6")
+        path, text = item.split("=", 1)
+        keys = _override_keys(path.strip())
+        d = out
+        for i, k in enumerate(keys[:-1]):
+            nxt = d.get(k)
+            if nxt is None:
+                nxt = {}
+            elif not isinstance(nxt, Mapping):
+                where = ".".join(keys[: i + 1])
+                raise ConfigError(f"--set {path.strip()}: {where} = {nxt!r} is a value, not a "
+                                  f"table")
+            d[k] = dict(nxt)
+            d = d[k]
+        d[keys[-1]] = _plain(_set_value(text))
+    return out
+
+
 def _plain(x):
     if isinstance(x, Mapping):
         return {str(k): _plain(v) for k, v in x.items()}
