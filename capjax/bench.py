@@ -184,12 +184,13 @@ def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None, solver=None) ->
 
 
 def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
-                chunk=None, **config) -> dict:
+                chunk=None, progress: bool = False, **config) -> dict:
     """Wall time of a full-body sweep of ``n_cells`` random pushes (direction, impulse
     0-38 N s, onset phase of the first right single support; 0.1 s; ``duration`` s
     rollouts), chunk chosen to fit the device (:func:`capjax.sweep.choose_chunk`) unless
     given; ``config``: more ``[simulation]`` (MjxConfig) fields. dict(setup_s, compile_s,
-    run_s, wall_s, cells_per_s, chunk, note, n_fell)."""
+    run_s, wall_s, cells_per_s, chunk, note, n_fell). ``progress``: print the estimate
+    before it starts and a progress bar over its chunks (it runs for minutes on a CPU)."""
     from capjax import sweep
     raw = {"name": "bench_sweep", "robot": robot_name, "plant": "mjx", "seed": 0,
            "simulation": {"duration": float(duration), **config},
@@ -201,6 +202,11 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
                     "phase": {"random": {"low": 0.0, "high": 1.0}, "num": n_cells}}}
     spec = sweep.load_spec(raw)
     devs = sweep._devices(devices)
+    if progress:
+        est = sweep.estimate(spec, n_cells, n_devices=len(devs), platform=devs[0].platform)
+        print(f"full-body sweep of {n_cells:,} pushes x {duration:g} s on {len(devs)} "
+              f"{devs[0].platform} device(s): about {_minutes(est['seconds'])} to run, plus "
+              f"the plant setup and compile (30-120 s on a CPU) ...", flush=True)
     t0 = time.perf_counter()
     sweep.mjx_plant(robot_name)  # the MJX model and its layout (cached per process)
     t_setup = time.perf_counter() - t0
@@ -209,13 +215,22 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
     else:
         note = f"chunk {chunk} cells (given)"
     t_choose = time.perf_counter() - t0 - t_setup
-    ds = sweep.run_sweep(spec, None, chunk=chunk, devices=devs, progress=False)
+    ds = sweep.run_sweep(spec, None, chunk=chunk, devices=devs, progress=progress)
     wall = time.perf_counter() - t0
     a = ds.attrs
     return dict(setup_s=t_setup, compile_s=t_choose + a["compile_time_s"], run_s=a["run_time_s"],
                 wall_s=wall, cells_per_s=n_cells / a["run_time_s"], chunk=int(a["chunk"]),
                 note=note, n_fell=int(ds["fell"].sum()), n_diverged=int(ds["diverged"].sum()),
                 n_cells=n_cells)
+
+
+def _minutes(seconds: float) -> str:
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
+
+
+def _stage(args, k: int, n: int, what: str) -> None:
+    """``bench [k/n] what ...``: each stage says what it is about to compile and time."""
+    print(f"bench [{k}/{n}] {what} ...", flush=True)
 
 
 # ---- command line ---------------------------------------------------------------------------
@@ -257,6 +272,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--sensors", action="store_true",
                     help="evaluate the robot's sensors (IMU) in every physics benchmark (off by "
                          "default, as in sweeps: nothing reads them; see SolverSettings.sensors)")
+    ap.add_argument("--no-progress", action="store_true",
+                    help="no progress bar over the timed sweep's chunks")
     ap.add_argument("--ik-linsolve", choices=LINSOLVES, default="lapack",
                     help="how the closed loop's IK solves its LM steps (MjxConfig.ik_linsolve)")
 
@@ -402,6 +419,8 @@ def _all(args, batches, devs):
     duration = args.duration or 1.0
     from capjax import parallel, sweep
     solver = _solver_of(args)
+    n_stages = 4 if args.sweep_cells > 0 else 3
+    _stage(args, 1, n_stages, f"C MuJoCo bare physics ({args.c_batch} worlds on every core)")
     plant = sweep.mjx_plant(args.robot, solver)
     n_steps = int(round(duration / plant.timestep))
     c = bench_c_mujoco(args.robot, args.c_batch, n_steps, args.threads, solver)
@@ -412,6 +431,9 @@ def _all(args, batches, devs):
           f"+ MJX; loop/C = closed loop / C MuJoCo all cores")
     head = (f"{'batch':>8} {'bare steps/s':>14} {'compile s':>10} {'loop steps/s':>14} "
             f"{'compile s':>10} {'loop/bare':>10} {'loop/C':>8} {'KiB/rollout':>12}")
+    _stage(args, 2, n_stages, f"bare MJX and the closed loop at batch "
+           f"{', '.join(map(str, batches))} (each batch compiles both: 30-120 s on a CPU, a "
+           f"cached executable is reused)")
     print(head, flush=True)
     last_mem = float("nan")
     for b in batches:
@@ -454,11 +476,14 @@ def _all(args, batches, devs):
               f"{loop['steps_per_s'] / bare['steps_per_s']:>10.2f} "
               f"{loop['steps_per_s'] / c['steps_per_s']:>8.2f} {last_mem / 1024:>12.1f}",
               flush=True)
+    _stage(args, 3, n_stages, "the LIPM plant")
     _lipm_table(argparse.Namespace(**{**vars(args), "duration": 4.0}),
                 [b for b in batches if b != "fit"] or [1024], devs)
     if args.sweep_cells > 0:
+        _stage(args, 4, n_stages, f"a timed full-body sweep of {args.sweep_cells:,} pushes "
+               f"(--sweep-cells N; 0 skips it)")
         s = bench_sweep(args.robot, args.sweep_cells, args.sweep_duration, devs,
-                        **_loop_config(args))
+                        progress=not getattr(args, "no_progress", False), **_loop_config(args))
         print(f"full-body sweep of {s['n_cells']:,} pushes x {args.sweep_duration:g} s "
               f"({args.robot}): wall {s['wall_s']:.1f} s = plant setup {s['setup_s']:.1f} s + "
               f"compile {s['compile_s']:.1f} s + run {s['run_s']:.1f} s "

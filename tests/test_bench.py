@@ -78,8 +78,9 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     monkeypatch.setattr(bench, "_lipm_table", lambda *a: None)
     swept = []
 
-    def sweep_stub(robot, n, duration, devs, **config):
+    def sweep_stub(robot, n, duration, devs, progress=False, **config):
         swept.append((n, duration, config))
+        assert progress  # the long sweep shows its chunks (issue 20)
         return dict(n_cells=n, wall_s=3.0, setup_s=0.0, compile_s=2.0, run_s=1.0,
                     cells_per_s=n / 1.0, note="chunk 3", n_fell=1, n_diverged=0)
 
@@ -92,6 +93,9 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     assert configs == [{"ik_linsolve": "unrolled"}] * 3       # --ik-linsolve reaches the loop
     assert swept == [(3, 2.0, {"ik_linsolve": "unrolled"})]   # ... and the timed sweep
     assert "largest batch that fits: 1024" in out and "retrying at 256" in out
+    # each stage is announced before it compiles, in order (issue 20)
+    stages = [out.index(f"bench [{k}/4] ") for k in (1, 2, 3, 4)]
+    assert stages == sorted(stages) and "full-body sweep of 3 pushes" in out[stages[3]:]
     assert re.search(r"^\s+256\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out
 
 
@@ -238,3 +242,28 @@ def test_bench_linsolve_prints_every_solve(capsys):
     assert [r[0] for r in rows] == list(LINSOLVES), out
     for _, _, rate, _, err in rows:
         assert _num(rate) > 0 and float(err) < 1e-4
+
+
+def test_bench_sweep_says_its_estimate_and_shows_progress(monkeypatch, capsys):
+    """The timed sweep (10,000 full-body pushes by default: ~17 min on a 2-core CPU) says
+    its size and estimate before it starts and runs with the sweep's progress bar."""
+    import types
+
+    import numpy as np
+    import xarray as xr
+
+    from capjax import sweep
+    seen = {}
+
+    def run(spec, out, chunk=None, devices=None, progress=False):
+        seen["progress"], seen["n"] = progress, spec.grid().n_cells
+        return xr.Dataset({"fell": ("cell", np.zeros(3)), "diverged": ("cell", np.zeros(3))},
+                          attrs=dict(compile_time_s=1.0, run_time_s=2.0, chunk=2))
+
+    monkeypatch.setattr(sweep, "run_sweep", run)
+    monkeypatch.setattr(sweep, "mjx_plant", lambda robot, solver=None: types.SimpleNamespace())
+    r = bench.bench_sweep("chidori", 3, 4.0, chunk=2, progress=True)
+    out = capsys.readouterr().out
+    assert seen == {"progress": True, "n": 3} and r["cells_per_s"] == 1.5
+    assert re.search(r"full-body sweep of 3 pushes x 4 s on \d+ cpu device\(s\): about "
+                     r"[\d.]+ (s|min) to run", out), out
