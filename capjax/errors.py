@@ -45,3 +45,10 @@ class ArgumentError(CapjaxError, TypeError):
     """A function got an argument of the wrong kind (``None`` or a ``GaitParams`` where a
     ``Push`` or ``ControllerParams`` belongs, a path where a ``SweepSpec`` belongs, batch
     leaves of different lengths). The message names the argument and what it takes."""
+
+
+class GradientModeError(CapjaxError, NotImplementedError):
+    """Reverse-mode differentiation (``jax.grad``, ``jax.vjp``, ``jax.jacrev``) asked of a
+    function that supports forward mode only (the full-body rollout: MJX's constraint
+    solver is a ``while_loop``). Raised when the function is traced, before anything runs;
+    the message names ``jax.jvp`` / ``jax.jacfwd``."""

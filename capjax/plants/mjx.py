@@ -815,4 +815,6 @@ class MjxPlant:
                 zmp_error=jnp.sqrt(ls.zmp_err2 / jnp.maximum(ls.zmp_n, 1.0)))
             return rec, traj
 
-        return rollout
+        # reverse mode fails at once, naming forward mode (not JAX's while_loop message)
+        from capjax._autodiff import forward_mode_only
+        return forward_mode_only(rollout, "MjxPlant.rollout_fn")
