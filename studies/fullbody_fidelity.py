@@ -40,7 +40,8 @@ def _load(out: Path, spec: str | None):
     from capjax.results import load_results
     f = out / "results.nc"
     if not f.exists():
-        cj.run_sweep(cj.load_spec(spec) if spec else cj.sweep.default_spec(), out=out)
+        ds = cj.run_sweep(cj.load_spec(spec) if spec else cj.sweep.default_spec(), out=out)
+        cj.save_results(ds, f)  # (the API returns the Dataset; the CLI writes it)
     return load_results(f)
 
 

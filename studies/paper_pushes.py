@@ -55,8 +55,11 @@ def report(ds):
         print(f"| {label} | {paper} | {strat} | {f('shift_step1'):.1f} cm / "
               f"{f('time_change_step1', 1e3):+.0f} ms | {f('shift_step2'):.1f} cm / "
               f"{f('time_change_step2', 1e3):+.0f} ms | {f('am_request'):.1f} cm | {o} |")
-    print("\n(thresholds: the strategy map's, absolute here as the grid has no unpushed cell: "
-          "shift > 1 mm, step time > one tick, AM request > 5 mm)")
+    th = results.engagement_thresholds(ds)
+    am = results.am_measure(ds)
+    print(f"\n(thresholds, the strategy map's: 1 mm, one tick and 5 mm above the unpushed "
+          f"cells: landing shift > {1e3 * th['step_shift']:.1f} mm, step time > "
+          f"{1e3 * th['time_shortened']:.0f} ms, {am} > {1e3 * th[am]:.1f} mm)")
 
 
 def figures(spec, out):
@@ -130,7 +133,7 @@ def main(argv=None):
     if not f.exists():
         if not a.run:
             raise SystemExit(f"{f} not found: run `capjax sweep {SPEC} --out {a.out}` or pass --run")
-        cj.run_sweep(spec, out=a.out)
+        cj.save_results(cj.run_sweep(spec, out=a.out), f)
     report(load_results(f))
     if a.figures:
         figures(spec, a.out)
