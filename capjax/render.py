@@ -285,7 +285,7 @@ def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: 
         rb = robots.load_robot(robot)
         model, data = rb.mj_model, mujoco.MjData(rb.mj_model)
         s = rb.sole
-        sole = (float(s.front), float(s.back), 0.5 * float(s.inner + s.outer))
+        sole = (float(s.front), float(s.rear), 0.5 * float(s.inner + s.outer))
         com_z = float(rb.model_com_height)
         if gl is not False:
             view = _GLView.make(model, width, height)

@@ -156,10 +156,13 @@ class SolverSettings:
 # --------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
 class SoleGeometry:
-    """Sole rectangle in the sole-site frame (m); ``inner`` points to the other foot."""
+    """Sole rectangle in the sole-site frame (m); ``inner`` points to the other foot.
+
+    The extents are named as :class:`capjax.params.SoleGeometry`'s (``rear`` is the robot
+    spec file's ``sole.back``)."""
 
     front: float
-    back: float
+    rear: float
     inner: float
     outer: float
     ankle_x: float = 0.0        # ankle axis x in the sole-site frame (m)
@@ -168,14 +171,19 @@ class SoleGeometry:
     def rect(self, side: str) -> tuple[float, float, float, float]:
         """``(x_min, x_max, y_min, y_max)`` of the sole of ``side`` ("left"/"right")."""
         if side == "left":
-            return (-self.back, self.front, -self.inner, self.outer)
+            return (-self.rear, self.front, -self.inner, self.outer)
         if side == "right":
-            return (-self.back, self.front, -self.outer, self.inner)
+            return (-self.rear, self.front, -self.outer, self.inner)
         raise ConfigError(f"side = {side!r} must be 'left' or 'right'")
 
     @property
     def length(self) -> float:
-        return self.front + self.back
+        return self.front + self.rear
+
+    @property
+    def back(self) -> float:
+        """``rear`` under the robot spec file's name (read-only, for older callers)."""
+        return self.rear
 
     @property
     def width(self) -> float:
@@ -683,7 +691,7 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
         if not (lo <= -theta_lim and theta_lim <= hi):
             raise ConfigError(f"{spec_path}: theta_lim = {theta_lim} rad must lie inside the "
                               f"range [{lo}, {hi}] of waist joint {n!r}")
-    sole = SoleGeometry(front=spec.positive("sole.front"), back=spec.positive("sole.back"),
+    sole = SoleGeometry(front=spec.positive("sole.front"), rear=spec.positive("sole.back"),
                         inner=spec.positive("sole.inner"), outer=spec.positive("sole.outer"),
                         ankle_x=spec.get("sole.ankle_x", float, 0.0),
                         ankle_height=spec.get("sole.ankle_height", float, 0.0))

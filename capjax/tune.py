@@ -43,6 +43,7 @@ import numpy as np
 
 from capjax.errors import ConfigError
 from capjax import sweep as sw
+from capjax.paths import get_path, replace_path
 
 _TUNE_KEYS = ("steps", "learning_rate", "objective", "temperature", "params")
 _PARAM_KEYS = ("low", "high", "cost", "init")
@@ -88,9 +89,7 @@ class TuneSpec:
 
 
 def _leaf(params, path: str) -> float:
-    obj = params
-    for part in path.split("."):
-        obj = obj[int(part)] if isinstance(obj, tuple) else getattr(obj, part)
+    obj = get_path(params, path)
     if isinstance(obj, tuple):
         raise ConfigError(f"tune.params.{path!r} is a tuple: tune one element "
                           f"({', '.join(f'{path}.{i}' for i in range(len(obj)))})")
@@ -157,7 +156,7 @@ def load_tune_spec(source: str | Path | Mapping[str, Any]) -> TuneSpec:
     # every init must give valid controller parameters
     p = base.params
     for t in tuned:
-        p = sw._set_path(p, t.path.split("."), t.init)
+        p = replace_path(p, t.path, t.init)
     p.validate(base.gait)
     return TuneSpec(sweep=base, params=tuple(tuned), steps=int(steps), learning_rate=float(lr),
                     objective=objective, temperature=float(temp), raw=raw)
@@ -233,7 +232,7 @@ class Problem:
             theta = _theta(spec, u)
             p = params_b
             for k, parts in enumerate(paths):
-                p = sw._set_path(p, parts, jnp.broadcast_to(theta[k], w.shape))
+                p = replace_path(p, parts, jnp.broadcast_to(theta[k], w.shape))
             rec = batch_fn(p, gait, pushes_b)
             ok = (~rec.diverged) & jnp.isfinite(rec.margin)
             wv = jnp.where(ok, w, 0.0)

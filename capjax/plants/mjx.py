@@ -270,7 +270,7 @@ def controller_params_for(robot, **overrides) -> prm.ControllerParams:
     nominal posture), and the spec's ``[controller]`` defaults (e.g. its stride limits);
     ``overrides`` last."""
     s = robot.sole
-    sole = prm.SoleGeometry(front=float(s.front), rear=float(s.back), inner=float(s.inner),
+    sole = prm.SoleGeometry(front=float(s.front), rear=float(s.rear), inner=float(s.inner),
                             outer=float(s.outer))
     # T_min 0.8 s: a full-body swing foot needs time (0.56 s of single support) to reach a
     # modified landing without making the stance foot slip; the LIPM's feet are instant.

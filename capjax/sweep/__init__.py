@@ -122,7 +122,8 @@ from capjax.sweep._checks import _check_keys, _fmt_allowed, _num
 from capjax.sweep.axes import (DIRECTION_RANGE, PUSH_AXES, STRATEGY_LABELS, STRATEGY_SETS, Axis,
                                param_paths, param_units, strategies_for)
 from capjax.sweep.boundary import find_boundary, run_boundary
-from capjax.sweep.grid import Grid, _broadcast_params, _set_path
+from capjax.paths import replace_path as _set_path  # (its old name here)
+from capjax.sweep.grid import Grid, _broadcast_params
 from capjax.sweep.mjx_setup import MjxSweepConfig, cpu_mjx_max_per_device, mjx_plant, plant_of
 from capjax.sweep.outdir import OUT_FORMAT, _atomic_write, _check_writable, _discard, out_dir_lock
 from capjax.sweep.run import SweepInterrupted, run_sweep

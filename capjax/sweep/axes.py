@@ -13,6 +13,7 @@ import numpy as np
 
 from capjax.errors import ConfigError
 from capjax.params import ControllerParams, Strategies
+from capjax.paths import leaf_paths
 from capjax.push import PUSH_AXES, PUSH_SHAPES
 from capjax.sweep._checks import _fmt_allowed, _num
 
@@ -47,22 +48,7 @@ _PARAM_UNITS = {
 
 def param_paths() -> tuple[str, ...]:
     """Dotted paths of every float leaf of :class:`ControllerParams` (sweepable)."""
-    out = []
-
-    def walk(obj, prefix):
-        for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            p = prefix + f.name
-            if dataclasses.is_dataclass(v):
-                walk(v, p + ".")
-            elif isinstance(v, tuple):
-                out.append(p)
-                out.extend(f"{p}.{i}" for i in range(len(v)))
-            else:
-                out.append(p)
-
-    walk(ControllerParams(), "")
-    return tuple(out)
+    return leaf_paths(ControllerParams())
 
 
 def param_units(path: str) -> str:

@@ -12,6 +12,7 @@ import numpy as np
 
 from capjax.errors import ConfigError, ConfigWarning
 from capjax.params import ControllerParams, Push
+from capjax.paths import replace_path
 from capjax.push import PUSH_DOCS, PUSH_SHAPES, area_factor
 from capjax.sweep.axes import _CATEGORICAL, _SIZE_KEYS, STRATEGY_SETS, Axis
 
@@ -138,7 +139,7 @@ class Grid:
         params = _broadcast_params(spec.params, n)
         for a in self.axes:
             if a.kind == "param":
-                params = _set_path(params, a.name.split("."), vals[a.name].astype(float))
+                params = replace_path(params, a.name, vals[a.name].astype(float))
             elif a.kind == "strategy":
                 sets = vals[a.name]
                 table = np.array([STRATEGY_SETS[s] for s in sets], float).reshape(n, 4)
@@ -252,15 +253,3 @@ class Grid:
 def _broadcast_params(params: ControllerParams, n: int) -> ControllerParams:
     import jax
     return jax.tree_util.tree_map(lambda x: np.full(n, float(x)), params)
-
-
-def _set_path(obj, parts, value):
-    if isinstance(obj, tuple):
-        if len(parts) == 0:
-            return tuple(value for _ in obj)
-        i = int(parts[0])
-        return tuple(value if j == i else x for j, x in enumerate(obj))
-    child = getattr(obj, parts[0])
-    if len(parts) == 1 and not isinstance(child, tuple):
-        return dataclasses.replace(obj, **{parts[0]: value})
-    return dataclasses.replace(obj, **{parts[0]: _set_path(child, parts[1:], value)})
