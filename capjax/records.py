@@ -138,8 +138,9 @@ def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_
     k = step_index - push_step
     shift = _norm(cmd.target - cmd.nominal)
 
-    def per_step(old, new, j, signed=False):
-        grow = jnp.abs(new) > jnp.abs(old) if signed else new > old
+    def per_step(old, new, j):
+        # (the value of largest magnitude: shifts are >= 0, time changes signed)
+        grow = jnp.abs(new) > jnp.abs(old)
         return upd(old, jnp.where(pushed & (k == j) & grow, new, old))
 
     sat = jnp.where(cmd.in_ds, 0.0, _norm(cmd.zmp_raw - cmd.zmp))
@@ -160,8 +161,8 @@ def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_
         push_step=push_step,
         shift_step1=per_step(rec.shift_step1, shift, 0),
         shift_step2=per_step(rec.shift_step2, shift, 1),
-        time_change_step1=per_step(rec.time_change_step1, cmd.time_shift, 0, signed=True),
-        time_change_step2=per_step(rec.time_change_step2, cmd.time_shift, 1, signed=True),
+        time_change_step1=per_step(rec.time_change_step1, cmd.time_shift, 0),
+        time_change_step2=per_step(rec.time_change_step2, cmd.time_shift, 1),
         theta_max=upd(rec.theta_max, jnp.maximum(rec.theta_max, jnp.max(theta_abs))),
         n_steps=steps,
         diverged=rec.diverged | diverged_now,

@@ -105,7 +105,7 @@ def fidelity_report(ds, label):
     _stats("support-sole slip", sl, "m")
     print(f"  below 1 cm: {np.mean(sl < 0.01) * 100:.0f} %")
     _stats("RMS ZMP error in single support", ds["zmp_error"].values[ok], "m")
-    used = ds[results.am_measure(ds)].values > 0.005
+    used = ds[results.am_measure(ds)].values > results.AM_TOL
     _stats("AM gain (measured dL/dt on commanded torque), cells with AM use",
            ds["am_gain"].values[used], "")
     _stats("AM correlation, cells with AM use", ds["am_corr"].values[used], "")
@@ -156,7 +156,7 @@ def jaxon_report(ds):
               f"{', '.join(f'{p:g}' for p in ph[on & ~off]) or '-'} | "
               f"{', '.join(f'{p:g}' for p in ph[off & ~on]) or '-'} |")
     print(f"\nTotal: AM on {tot[0]}, AM off {tot[1]} of {ok.sizes['phase'] * ok.sizes['direction']}")
-    used = ds[results.am_measure(ds)].sel(**{am: 1.0}).values > 0.005
+    used = ds[results.am_measure(ds)].sel(**{am: 1.0}).values > results.AM_TOL
     _stats("JAXON AM gain, AM on, cells with AM use", ds["am_gain"].sel(**{am: 1.0}).values[used], "")
     _stats("JAXON AM correlation", ds["am_corr"].sel(**{am: 1.0}).values[used], "")
 

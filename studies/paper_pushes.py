@@ -70,9 +70,8 @@ def figures(spec, out):
 
     from capjax import sweep
     grid = spec.grid()
-    dirs, mags, imps = (np.asarray(a) for a in (spec.grid().coords()["direction"][1],
-                                               spec.grid().coords()["magnitude"][1],
-                                               spec.grid().coords()["impulse"][1]))
+    coords = grid.coords()
+    dirs, mags, imps = (np.asarray(coords[k][1]) for k in ("direction", "magnitude", "impulse"))
     idx = [np.ravel_multi_index((int(np.argmin(abs(dirs - d))), int(np.argmin(abs(mags - m))),
                                  int(np.argmin(abs(imps - i)))), grid.shape)
            for _, d, m, i, _ in PAPER]

@@ -617,8 +617,8 @@ class MjxPlant:
                 # descending at the landing speed, at most 2 cm below the floor plane.
                 sink = gs.landed & ~gs.fall_mode & ~e.contact[swing_side]
                 z_land = land_pos[swing_side, 2]
-                land_pos = land_pos.at[swing_side, 2].set(
-                    jnp.where(sink, jnp.maximum(z_land - config.land_speed * dt, -0.02), z_land))
+                z_sunk = jnp.maximum(z_land - config.land_speed * dt, -swing_lib.Z_FLOOR_DEPTH)
+                land_pos = land_pos.at[swing_side, 2].set(jnp.where(sink, z_sunk, z_land))
                 sole_targets = jnp.where(in_ss, ss_targets,
                                          jnp.where(gs.fall_mode, sole_targets, land_pos))
                 # Foot force difference control: each sole's share of the weight follows
