@@ -17,17 +17,31 @@ from capjax._struct import pytree_dataclass
 
 # Margin reported on ticks where it is not evaluated (double support, fall mode), m.
 MARGIN_UNSET = 10.0
+#: Peak over mean speed of a rest-to-rest minimum-jerk segment (15/8): a landing the swing
+#: foot can reach in time T at peak speed v lies within v T / SWING_PEAK_RATIO of it.
+SWING_PEAK_RATIO = 1.875
 
 
 @pytree_dataclass
 class Observation:
     """What the controller measures. com, com_vel: (2,) world m, m/s (horizontal COG).
-    theta, theta_dot: (2,) posture for the CMP's x and y (rad, rad/s)."""
+    theta, theta_dot: (2,) posture for the CMP's x and y (rad, rad/s).
+
+    A plant whose swing foot takes time to move (the full body) also gives swing_foot:
+    (2,) world m, where the swing foot is now, swing_speed: m/s, the most its horizontal
+    speed may reach, and swing_lead: s before touchdown by which its horizontal motion
+    ends. The landing is then also kept where the foot can get to in the time left (a
+    departure from Eq. 25, see :func:`controller_step`). None (the LIPM plant): feet move
+    at once, as in the paper's model.
+    """
 
     com: jax.Array
     com_vel: jax.Array
     theta: jax.Array
     theta_dot: jax.Array
+    swing_foot: jax.Array | None = None
+    swing_speed: jax.Array | None = None
+    swing_lead: jax.Array | None = None
 
 
 @pytree_dataclass
@@ -104,6 +118,16 @@ def controller_step(params, gait, state, obs, dt):
     xf_des = stepping.modify_landing_position(cp_s, nominal_s, td - t, t_ds, w, zlo, zhi)
     xf_proj, _ = stepping.project_landing(xf_des, rlo, rhi)
     land_s = jnp.where(_on(st.step_position), xf_proj, nominal_s)
+    if obs.swing_foot is not None:
+        # Swing reach (not in the paper, whose feet are the LIPM's): the landing, modified
+        # or nominal, is kept within the square the swing foot can cover before its
+        # horizontal motion ends at a minimum-jerk peak speed of swing_speed. A landing it
+        # cannot reach would be struck at 2 m/s, unloading and sliding the stance foot;
+        # the shortfall goes to the angular-momentum request below, as any the region leaves.
+        t_xy = jnp.maximum(td - t_ds - t - obs.swing_lead, 0.0)
+        reach = obs.swing_speed * t_xy / SWING_PEAK_RATIO
+        sw_s = obs.swing_foot - x_sup
+        land_s = jnp.clip(land_s, sw_s - reach, sw_s + reach)
     target = jnp.where(can_modify, x_sup + land_s, state.target)
     t_lift = jnp.where(can_modify, td, state.t_lift)
     t_land = jnp.where(can_modify, td - t_ds, state.t_land)

@@ -450,7 +450,8 @@ class _Spec:
 # Robot-specific defaults a spec may set: [controller] keys are ControllerParams fields
 # (tables for its nested dataclasses, e.g. [controller.stride_limits]); [loop] keys are the
 # full-body loop settings that depend on the robot's servos and inertia.
-LOOP_KEYS = ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain", "ankle_damping_gain")
+LOOP_KEYS = ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain", "ankle_damping_gain",
+             "swing_reach_speed", "ik_com_weight")
 
 
 def _tuning_tables(spec: "_Spec", spec_path: Path) -> tuple[dict, dict]:

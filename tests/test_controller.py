@@ -231,3 +231,32 @@ def test_am_request_is_low_passed_over_am_request_time():
         f = f + a * (r - f)
         np.testing.assert_allclose(got, f, rtol=1e-9, atol=1e-12)
     assert np.abs(raw[0]).max() > 0.05  # a real request (beyond cmp_limit), not a zero
+
+
+@pytest.mark.parametrize("speed", [0.5, 1.0])
+def test_swing_reach_bounds_the_landing(speed):
+    """With the swing foot observed (the full body), a pushed landing stays within the
+    square a minimum-jerk swing at peak ``swing_speed`` covers in the time left before
+    its horizontal motion ends; the shortfall turns into an angular-momentum request.
+    Without it (the LIPM plant) the landing is the paper's Eq. 25 one, further away."""
+    from capjax import controller as ctl, gait as gl
+    p, g, dt = cj.ControllerParams(strategies=MOMENTUM), cj.GaitParams(), 0.002
+    gs = gl.initial_state(g, 0.0, jnp.float64)
+    still = ctl.Observation(com=gs.feet[1], com_vel=jnp.zeros(2), theta=jnp.zeros(2),
+                            theta_dot=jnp.zeros(2))
+    gs, _ = ctl.controller_step(p, g, gs, still, dt)  # into right single support
+    pushed = still.replace(com_vel=jnp.asarray([0.9, 0.2]))
+    _, free = ctl.controller_step(p, g, gs, pushed, dt)
+    foot = gs.feet[0]
+    lead = 0.08
+    bound = pushed.replace(swing_foot=foot, swing_speed=jnp.asarray(speed),
+                           swing_lead=jnp.asarray(lead))
+    _, cmd = ctl.controller_step(p, g, gs, bound, dt)
+    reach = speed * max(float(cmd.t_land) - float(gs.t) - lead, 0.0) / ctl.SWING_PEAK_RATIO
+    d_free = np.abs(np.asarray(free.target - foot))
+    d = np.abs(np.asarray(cmd.target - foot))
+    assert d_free.max() > reach + 0.05  # the paper's landing is out of reach here
+    assert np.all(d <= reach + 1e-9), (d, reach)
+    np.testing.assert_allclose(d.max(), reach, rtol=1e-9)  # as far as it can get
+    req = lambda c: float(np.linalg.norm(np.asarray(c.dcmp_request)))
+    assert req(cmd) > req(free)

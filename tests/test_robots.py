@@ -256,9 +256,15 @@ def test_start_data_matches_an_mjx_forward(robot):
 
 
 # ---- errors --------------------------------------------------------------------------
-def _spec_copy(tmp_path: Path, name: str, old: str, new: str) -> Path:
+def _spec_copy(tmp_path: Path, name: str, old: str, new: str, drop_loop: bool = False) -> Path:
+    """The robot's spec with ``old`` replaced by ``new``; drop_loop: without its own [loop]
+    table first (for a ``new`` that brings one)."""
     src = robots.ROBOTS_DIR / name / "spec.toml"
     text = src.read_text()
+    if drop_loop:
+        import re
+        text, n = re.subn(r"(?m)^\[loop\]\n(?:(?!\[).*\n)*", "", text)
+        assert n == 1
     assert old in text
     text = text.replace(old, new)
     mjcf = (src.parent / f"{name}.xml").resolve()
@@ -330,7 +336,7 @@ _TUNING = "\n[controller]\nt_min = 0.9\n[controller.stride_limits]\nbackward = 0
 def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
     """A spec's [controller] / [loop] tables become the robot's defaults; explicit values win."""
     from capjax.plants.mjx import MjxConfig, controller_params_for
-    p = _spec_copy(tmp_path, "chidori", "[bodies]", _TUNING + "[bodies]")
+    p = _spec_copy(tmp_path, "chidori", "[bodies]", _TUNING + "[bodies]", drop_loop=True)
     r = robots.load_robot(p)
     c = controller_params_for(r)
     assert c.t_min == 0.9 and c.stride_limits.backward == 0.3
@@ -343,6 +349,9 @@ def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
     jaxon = MjxConfig().for_robot(robots.load_robot("jaxon"))
     assert jaxon.zmp_feedback == 3.0 and jaxon.force_diff_gain == 0.3 and jaxon.ankle_damping_gain == 3.0
     assert cfg.ankle_damping_gain == 0.0
+    chidori = MjxConfig().for_robot(robots.load_robot("chidori"))
+    assert chidori.swing_reach_speed == 1.0 and chidori.ik_com_weight == 0.1
+    assert jaxon.swing_reach_speed == 0.0 and jaxon.ik_com_weight == 0.01  # the defaults
     from capjax.plants.mjx import ROBOT_LOOP_DEFAULTS
     assert set(ROBOT_LOOP_DEFAULTS) == set(robots.LOOP_KEYS)  # every spec key has a default
 
@@ -356,7 +365,7 @@ def test_robot_tuning_tables_set_controller_and_loop_defaults(tmp_path):
     ("[loop]\nzmp_feedback = -1.0\n", r"loop\.zmp_feedback = -1\.0 must be >= 0"),
 ])
 def test_robot_tuning_table_errors(tmp_path, table, match):
-    p = _spec_copy(tmp_path, "chidori", "[bodies]", table + "[bodies]")
+    p = _spec_copy(tmp_path, "chidori", "[bodies]", table + "[bodies]", drop_loop=True)
     with pytest.raises((RobotModelError, ConfigError), match=match):
         robots.load_robot(p)
 
