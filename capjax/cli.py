@@ -235,11 +235,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "RESULTS, if any)")
 
     p = sub.add_parser("spec", help="print the default spec (or check and print SPEC)",
-                       description="Print the embedded default spec as TOML, or load SPEC "
-                       "(checking it) and print it normalised.")
+                       description="Print the embedded default spec, or load SPEC (checking "
+                       "it) and print it, with --set/--params applied and checked. A TOML "
+                       "spec keeps its comments and layout (a changed value keeps its "
+                       "comment); a YAML spec is printed as normalised TOML. E.g. capjax "
+                       "spec my_study.toml --set simulation.duration=6 > longer.toml")
     p.add_argument("spec", nargs="?", default=None, metavar="SPEC")
     p.add_argument("--plant", choices=PLANTS, default=None,
-                   help="print the embedded default study of this plant (default: mjx)")
+                   help="without SPEC: print the embedded default study of this plant "
+                        "(default: mjx); with SPEC: print SPEC on this plant")
+    _add_override_options(p)
 
     p = sub.add_parser("robot", help="bring your own robot: check an MJCF or robot "
                        "directory against what capjax needs",
@@ -651,9 +656,25 @@ def _warning(msg: str) -> None:
 def cmd_spec(args) -> int:
     from capjax import sweep
     if args.spec is None:
-        sys.stdout.write(sweep.default_spec_text(args.plant))
+        text = sweep.default_spec_text(args.plant)
+    elif Path(args.spec).suffix in (".yaml", ".yml"):
+        text = None
     else:
-        sys.stdout.write(_load(args.spec, args.plant).to_toml())
+        text = Path(args.spec).read_text() if Path(args.spec).is_file() else None
+    spec = _load(args.spec, args.plant, args=args)  # every check, before anything is printed
+    if text is None:  # YAML (or a missing file, which _load has reported)
+        sys.stdout.write(spec.to_toml())
+        return 0
+    if args.spec is None and not args.sets and args.params is None:
+        sys.stdout.write(text)  # the embedded file, byte for byte
+        return 0
+    pfile = sweep.read_params_file(args.params) if args.params is not None else None
+    # what _load changed beyond --set/--params: the plant, and a robot path made absolute
+    # (relative to SPEC's directory, which the printed spec may not stay in)
+    top = {k: spec.raw[k] for k in ("plant", "robot")
+           if k in spec.raw and spec.raw[k] != sweep.apply_overrides(
+               sweep.read_spec(text), args.sets, pfile).get(k)}
+    sys.stdout.write(sweep.edit_spec_text(text, args.sets, pfile, top))
     return 0
 
 

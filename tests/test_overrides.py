@@ -141,3 +141,89 @@ def test_tune_and_render_take_overrides(tmp_path, monkeypatch, capsys):
     config, params, _ = seen["render"]
     assert config.duration == 2.5 and float(params.stride_limits.forward) == pytest.approx(0.31)
     assert "2.5 s" in capsys.readouterr().out
+
+
+# ---- capjax spec: comments kept, --set applied (issue 20) ------------------------------------
+
+COMMENTED = """# my study: the left side is the weak one
+name = "commented"
+robot = "chidori"   # the default robot
+[simulation]
+dt = 0.01
+duration = 3.0   # s: long enough to settle after the push
+[push]
+duration = 0.1
+phase = 0.5      # mid single support
+[axes]
+direction = {values = [0.0, 90.0]}
+impulse = {values = [5.0, 40.0]}   # N s
+"""
+
+
+def test_spec_command_keeps_comments_and_applies_set(tmp_path, capsys):
+    p = tmp_path / "commented.toml"
+    p.write_text(COMMENTED)
+    sets = ["simulation.duration=6", "params.stride_limits.forward=0.35", "push.support=left"]
+    assert cli.main(["spec", str(p), *[a for s in sets for a in ("--set", s)]]) == 0
+    out = capsys.readouterr().out
+    for line in ("# my study: the left side is the weak one", 'robot = "chidori"   # the default robot',
+                 "phase = 0.5      # mid single support", "impulse = {values = [5.0, 40.0]}   # N s",
+                 "duration = 6   # s: long enough to settle after the push"):
+        assert line in out.splitlines(), line
+    # it parses to what `capjax sweep SPEC --set ...` runs
+    want = sweep.apply_overrides(sweep.read_spec(COMMENTED), sets)
+    assert sweep._canon(tomllib.loads(out)) == sweep._canon(want)
+    assert sweep.load_spec(out).params.stride_limits.forward == pytest.approx(0.35)
+    # without --set: the file as written (it was normalised, comments lost, before)
+    assert cli.main(["spec", str(p)]) == 0
+    assert capsys.readouterr().out == COMMENTED
+
+
+def test_spec_command_sets_the_default_spec_keeping_its_comments(capsys):
+    assert cli.main(["spec", "--plant", "lipm", "--set", "simulation.duration=6"]) == 0
+    out = capsys.readouterr().out
+    default = sweep.default_spec_text("lipm")
+    assert out.splitlines()[:4] == default.splitlines()[:4]  # the header comment
+    assert out.count("#") == default.count("#")
+    assert sweep.load_spec(out).config.duration == 6.0
+
+
+def test_spec_command_params_file_and_relative_robot(tmp_path, capsys):
+    """--params merges as in sweep; a robot path relative to SPEC is printed absolute (the
+    printed spec need not stay beside it), its comment kept."""
+    from pathlib import Path
+    (tmp_path / "bots").mkdir()
+    (tmp_path / "bots" / "mybot").symlink_to(Path(__file__).parents[1] / "robots" / "chidori")
+    p = tmp_path / "study.toml"
+    p.write_text(COMMENTED.replace('robot = "chidori"', 'robot = "bots/mybot"'))
+    tuned = tmp_path / "tuned.toml"
+    tuned.write_text(tune.params_toml({"stride_limits.forward": 0.3, "t_min": 0.5}))
+    assert cli.main(["spec", str(p), "--params", str(tuned), "--set", "params.t_min=0.55"]) == 0
+    out = capsys.readouterr().out
+    t = tomllib.loads(out)
+    assert t["params"] == {"stride_limits": {"forward": 0.3}, "t_min": 0.55}
+    assert t["robot"] == str((tmp_path / "bots" / "mybot").resolve())
+    assert "# the default robot" in out
+    assert sweep.load_spec(out).params.t_min == pytest.approx(0.55)
+
+
+@pytest.mark.parametrize("item, names", [
+    ("simulation.durration=6", ["simulation.durration", "'duration'"]),
+    ("push.duration.x=1", ["push.duration = 0.1 is a value, not a table"]),
+    ("params.stride_limits.forward=-1", ["StrideLimits.forward = -1"]),
+])
+def test_spec_command_bad_set_names_the_field(tmp_path, capsys, item, names):
+    p = tmp_path / "commented.toml"
+    p.write_text(COMMENTED)
+    assert cli.main(["spec", str(p), "--set", item]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""  # nothing printed to redirect into a broken spec
+    for n in names:
+        assert n in cap.err, cap.err
+
+
+def test_edit_spec_text_through_a_value_and_bad_toml():
+    with pytest.raises(ConfigError, match=r"simulation\.duration = 3\.0 is a value"):
+        sweep.edit_spec_text(COMMENTED, ["simulation.duration.x=1"])
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        sweep.edit_spec_text("name = ", [])

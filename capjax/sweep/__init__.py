@@ -133,13 +133,13 @@ from capjax.sweep.runner import (ACCEL_CHUNKS, DEFAULT_CHUNK, DEFAULT_CHUNKS, ME
 from capjax.sweep.size import MAX_CELLS, STEP_RATES, check_size, estimate
 from capjax.sweep.spec import (DEFAULT_SPECS, MAX_BISECTIONS, BoundarySpec, SweepSpec,
                                _build_spec, _canon, apply_overrides, default_spec,
-                               default_spec_text, dumps_toml, load_spec, read_params_file,
-                               read_spec)
+                               default_spec_text, dumps_toml, edit_spec_text, load_spec,
+                               read_params_file, read_spec)
 
 __all__ = [
     "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
     "MAX_CELLS", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec",
-    "SweepInterrupted", "apply_overrides", "build_info", "check_size", "default_spec", "estimate",
-    "find_boundary", "load_spec", "out_dir_lock", "param_paths", "read_params_file", "record_fields",
+    "SweepInterrupted", "apply_overrides", "build_info", "check_size", "default_spec",
+    "edit_spec_text", "estimate", "find_boundary", "load_spec", "out_dir_lock", "param_paths", "read_params_file", "record_fields",
     "run_boundary", "run_sweep", "strategies_for", "study_hash",
 ]

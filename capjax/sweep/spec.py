@@ -266,23 +266,73 @@ def apply_overrides(raw: Mapping[str, Any], sets=(), params: Mapping | None = No
         out["params"] = dict(out.get("params") or {})
         _merge(out["params"], params, "params")
     for item in sets:
-        if "=" not in item:
-            raise ConfigError(f"--set {item!r}: write PATH=VALUE, e.g. simulation.duration=6")
-        path, text = item.split("=", 1)
-        keys = _override_keys(path.strip())
+        path, keys, value = _parse_set(item)
         d = out
         for i, k in enumerate(keys[:-1]):
             nxt = d.get(k)
             if nxt is None:
                 nxt = {}
             elif not isinstance(nxt, Mapping):
-                where = ".".join(keys[: i + 1])
-                raise ConfigError(f"--set {path.strip()}: {where} = {nxt!r} is a value, not a "
-                                  f"table")
+                _through_value(path, keys[: i + 1], nxt)
             d[k] = dict(nxt)
             d = d[k]
-        d[keys[-1]] = _plain(_set_value(text))
+        d[keys[-1]] = _plain(value)
     return out
+
+
+def _parse_set(item: str):
+    """(path, keys, value) of one ``--set PATH=VALUE`` item."""
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: write PATH=VALUE, e.g. simulation.duration=6")
+    path, text = item.split("=", 1)
+    return path.strip(), _override_keys(path.strip()), _set_value(text)
+
+
+def _through_value(path: str, keys, value):
+    raise ConfigError(f"--set {path}: {'.'.join(keys)} = {value!r} is a value, not a table")
+
+
+def _leaf_paths(t: Mapping, prefix=()):
+    for k, v in t.items():
+        if isinstance(v, Mapping):
+            yield from _leaf_paths(v, (*prefix, k))
+        else:
+            yield (*prefix, k), v
+
+
+def edit_spec_text(text: str, sets=(), params: Mapping | None = None,
+                   top: Mapping[str, Any] | None = None) -> str:
+    """The TOML spec ``text`` with the changes :func:`apply_overrides` makes (``params``
+    merged into ``[params]``, then each ``sets`` item), and each ``top`` key set, written
+    back with its comments, key order and layout kept (tomlkit edits the document in place;
+    new tables go at the end). What it parses to is ``apply_overrides`` of the text's table:
+    ``capjax spec SPEC --set ...`` prints what ``capjax sweep SPEC --set ...`` runs.
+    Values are not checked here: load the result (or the overridden mapping) for that."""
+    import tomlkit
+    import tomlkit.exceptions
+    try:
+        doc = tomlkit.parse(text)
+    except tomlkit.exceptions.ParseError as e:
+        raise ConfigError(f"spec: not valid TOML ({e})") from e
+
+    def put(path: str, keys, value):
+        d = doc
+        for i, k in enumerate(keys[:-1]):
+            nxt = d.get(k)
+            if nxt is None:
+                d[k] = nxt = tomlkit.table()
+            elif not isinstance(nxt, Mapping):
+                _through_value(path, keys[: i + 1], nxt)
+            d = d[k]
+        d[keys[-1]] = value
+
+    for keys, v in _leaf_paths(params or {}, ("params",)):
+        put(".".join(keys), keys, _plain(v))
+    for item in sets:
+        put(*_parse_set(item))
+    for k, v in (top or {}).items():
+        doc[k] = v
+    return tomlkit.dumps(doc)
 
 
 def _plain(x):
