@@ -209,7 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--push-duration", type=float, default=0.1, help="s")
     p.add_argument("--height", type=float, default=1.0, help="push height above the soles (m)")
     p.add_argument("--duration", type=float, default=4.0, help="rollout length (s)")
-    p.add_argument("--out", type=Path, default=Path("rollout.gif"), help="video path (.gif/.mp4)")
+    p.add_argument("--out", type=Path, default=Path("rollout.gif"),
+                   help="video path: .gif, or .mp4 (H.264; needs pip install 'capjax[video]' "
+                        "or ffmpeg on the PATH)")
     p.add_argument("--fps", type=int, default=25)
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--size", default="480x400", metavar="WxH", help="3-D view size in pixels")
@@ -596,6 +598,9 @@ def cmd_render(args) -> int:
         w, h = (int(x) for x in args.size.lower().split("x"))
     except ValueError:
         raise ConfigError(f"--size {args.size!r}: write WIDTHxHEIGHT, e.g. 480x400") from None
+    if not args.no_video:  # a format or place that cannot be written: said before the compile
+        render.check_video_output(args.out)
+        render.frame_ticks({"time": np.zeros(1)}, args.fps)  # (checks --fps)
     print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
           f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
           f"{float(push.onset):.2f} s", flush=True)

@@ -10,13 +10,22 @@ context can be made headless (``MUJOCO_GL=egl`` on GPU machines, ``osmesa`` or `
 with Mesa on a CPU); without one the video has the top view and a side view of the robot's
 geoms drawn by matplotlib instead, so rendering works on any machine.
 
-Videos are GIF (Pillow, always available) or MP4 (needs ``ffmpeg`` on the PATH).
-Host-side only: the rollout itself is one jitted call with ``record_trajectory``.
+The push arrow is drawn on every frame whose time window overlaps the push (a 0.1 s push
+spans only 2-3 frames at 25 fps), then kept, faded, for :data:`PUSH_HOLD` s so that it can
+be seen; the legend says so. The caption says FELL from the record's ``t_fall`` on.
+
+Videos are GIF (Pillow, always available; :data:`GIF_COLOURS` colours a frame: about 2 MB
+for a 4 s rollout) or MP4 (H.264 through the ffmpeg of ``imageio-ffmpeg``, installed by
+``pip install 'capjax[video]'``, or an ``ffmpeg`` on the PATH). :func:`check_video_output`
+says whether a path can be written before anything is computed. Host-side only: the
+rollout itself is one jitted call with ``record_trajectory``.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +38,20 @@ from capjax.errors import ConfigError
 #: caption strategy names, in the paper's order of engagement
 STRATEGY_NAMES = ("ZMP", "ZMP saturated", "step position", "step timing", "angular momentum",
                   "fall mode")
+
+#: seconds the push arrow stays (faded) after the push has ended: at 25 fps a 0.1 s push
+#: would otherwise be on screen for 2-3 frames
+PUSH_HOLD = 0.3
+#: colours of each GIF frame's palette (octree, no dithering): about 20 kB a 960 x 460 frame
+#: with the MuJoCo view, 2 MB for a 4 s rollout at 25 fps; the median-cut palette spent its
+#: colours on the floor's shades and turned the markers grey, and dithering noise defeats
+#: the GIF's compression of the flat plot areas
+GIF_COLOURS = 128
+#: the push arrow's colour (RGB, 0-255), used nowhere else in a frame
+PUSH_RGB = (230, 0, 0)
+#: video formats by suffix
+VIDEO_FORMATS = {".gif": "GIF (Pillow)",
+                 ".mp4": "MP4 (H.264 through ffmpeg: imageio-ffmpeg's or the PATH's)"}
 
 
 # ---- the rollout ----------------------------------------------------------------------------
@@ -83,6 +106,7 @@ def trajectory(config, params, gait, push, announce: bool = False) -> dict:
         out["feet"] = out["sole_pos"][..., :2]
         out["force"] = out["push_force"]
     out["record"] = {k: np.asarray(getattr(rec, k)) for k in rec.__dataclass_fields__}
+    out["push_height"] = float(push.height)  # (m above the soles: the side view's arrow)
     return out
 
 
@@ -133,7 +157,57 @@ def caption(traj: dict, i: int) -> str:
         L, tm, tc = traj["ang_mom"][i], traj["tau_meas_f"][i], traj["tau_cmd_f"][i]
         am = (f"\nL = ({L[0]:+5.1f}, {L[1]:+5.1f}) N m s | torque x/y: measured "
               f"({tm[0]:+5.0f}, {tm[1]:+5.0f}) commanded ({tc[0]:+5.0f}, {tc[1]:+5.0f}) N m")
-    return f"t = {t:5.2f} s | {phase} | {' + '.join(strategies_in_use(traj, i))}{det}{am}"
+    fell = _fell_caption(traj, i)
+    return (f"t = {t:5.2f} s | {phase} | {' + '.join(strategies_in_use(traj, i))}{det}"
+            f"{fell}{am}")
+
+
+def _fell_caption(traj: dict, i: int) -> str:
+    """' | FELL at t s' from the record's t_fall on; a rollout that fell without a fall time
+    (full body: ended unsettled, still falling) says so over its last second."""
+    rec = traj.get("record")
+    if rec is None or not bool(rec.get("fell", False)):
+        return ""
+    t, t_fall = float(traj["time"][i]), float(rec.get("t_fall", np.nan))
+    if np.isfinite(t_fall):
+        return f" | FELL at {t_fall:.2f} s" if t >= t_fall - 1e-9 else ""
+    return " | FELL (still falling at the end)" if t >= float(traj["time"][-1]) - 1.0 else ""
+
+
+def frame_ticks(traj: dict, fps: int, max_frames: int | None = None):
+    """(ticks, stride): the trajectory tick shown by each frame (one per ``1/fps`` s of
+    simulated time, the rollout's start kept under ``max_frames``) and the ticks per frame."""
+    if fps < 1:
+        raise ConfigError(f"fps = {fps} must be >= 1")
+    t = traj["time"]
+    dt = float(t[1] - t[0]) if len(t) > 1 else 0.005
+    stride = max(1, int(round(1.0 / (fps * dt))))
+    idx = np.arange(0, len(t), stride)
+    if max_frames is not None:
+        idx = idx[:max(1, int(max_frames))]
+    return idx, stride
+
+
+def push_frames(traj: dict, idx, stride: int, hold: float = PUSH_HOLD):
+    """(force, state) per frame: the push to draw (N, x/y) and 1 if the push acts within the
+    frame's window of ticks ``[idx[k], idx[k] + stride)`` (its largest force there, so that a
+    push shorter than a frame is drawn), 2 for the frames up to ``hold`` s after the push
+    ended (its peak force, drawn faded), else 0."""
+    f = np.asarray(traj["force"])[:, :2]
+    t = np.asarray(traj["time"])
+    mag = np.linalg.norm(f, axis=1)
+    on = mag > 1e-6
+    force, state = np.zeros((len(idx), 2)), np.zeros(len(idx), int)
+    if not on.any():
+        return force, state
+    t_end, peak = float(t[np.nonzero(on)[0][-1]]), f[int(np.argmax(mag))]
+    for k, i in enumerate(idx):
+        w = slice(int(i), min(len(t), int(i) + stride))
+        if on[w].any():
+            force[k], state[k] = f[w][int(np.argmax(mag[w]))], 1
+        elif t_end < t[i] <= t_end + hold:
+            force[k], state[k] = peak, 2
+    return force, state
 
 
 # ---- drawing ------------------------------------------------------------------------------
@@ -146,7 +220,24 @@ def _sole_rect(center, sole):
                      [x - rear, y + half_w], [x - rear, y - half_w]])
 
 
-def _top_view(ax, traj, i, sole, span):
+_PUSH = tuple(c / 255 for c in PUSH_RGB)
+# marker styles shared by the views and the legend (sizes readable in a 480-pixel-wide GIF)
+_CP = dict(marker="o", color="C3", ms=10, ls="none", label="capture point")
+_ZMP = dict(marker="s", color="C1", ms=8, ls="none", label="ZMP")
+_CMP = dict(marker="x", color="C4", ms=10, mew=2.5, ls="none", label="CMP")
+
+
+def _arrow(ax, start, vec, state, text):
+    """The push arrow (``state`` 1: acting, 2: held, faded, after it ended)."""
+    alpha = 1.0 if state == 1 else 0.35
+    ax.annotate("", xy=start + vec, xytext=start, zorder=6,
+                arrowprops=dict(arrowstyle="-|>,head_width=0.5,head_length=0.8", color=_PUSH,
+                                lw=3.5, alpha=alpha, shrinkA=0, shrinkB=0))
+    ax.text(*(start + vec * 1.2), text, color=_PUSH, alpha=alpha, fontsize=9,
+            ha="center", va="center", zorder=6)
+
+
+def _top_view(ax, traj, i, sole, span, push=(np.zeros(2), 0)):
     feet = traj["feet"][i]
     sup = int(traj["support"][i])
     in_ds = bool(traj["in_ds"][i])
@@ -158,30 +249,41 @@ def _top_view(ax, traj, i, sole, span):
     if not in_ds and not bool(traj["fall_mode"][i]):
         nom, tgt = traj["nominal"][i], traj["target"][i]
         rn, rt = _sole_rect(nom, sole), _sole_rect(tgt, sole)
-        ax.plot(rn[:, 0], rn[:, 1], "--", color="C0", lw=1.0, label="planned step", zorder=3)
-        ax.plot(rt[:, 0], rt[:, 1], "-", color="C2", lw=1.4, label="modified step", zorder=3)
+        ax.plot(rn[:, 0], rn[:, 1], "--", color="C0", lw=1.8, zorder=3)
+        ax.plot(rt[:, 0], rt[:, 1], "-", color="C2", lw=2.2, zorder=3)
     j0 = max(0, i - 200)
-    ax.plot(traj["cp"][j0:i + 1, 0], traj["cp"][j0:i + 1, 1], color="C3", lw=0.8, alpha=0.5)
-    ax.plot(*traj["cp"][i], "o", color="C3", ms=6, label="capture point", zorder=5)
-    ax.plot(*traj["zmp"][i], "s", color="C1", ms=5, label="ZMP", zorder=5)
-    ax.plot(*traj["cmp"][i], "x", color="C4", ms=7, mew=2, label="CMP", zorder=5)
-    f = traj["force"][i]
+    ax.plot(traj["cp"][j0:i + 1, 0], traj["cp"][j0:i + 1, 1], color="C3", lw=1.0, alpha=0.5)
+    ax.plot(*traj["cp"][i], zorder=5, **_CP)
+    ax.plot(*traj["zmp"][i], zorder=5, **_ZMP)
+    ax.plot(*traj["cmp"][i], zorder=5, **_CMP)
     center = feet.mean(0)
-    if np.linalg.norm(f) > 1e-6:
-        d = f / np.linalg.norm(f) * 0.18
-        ax.annotate("", xy=center + d, xytext=center, zorder=6,
-                    arrowprops=dict(arrowstyle="-|>", color="red", lw=2.5))
-        ax.text(*(center + d * 1.15), f"{np.linalg.norm(f):.0f} N", color="red", fontsize=8)
+    f, state = push
+    if state:
+        _arrow(ax, center, f / np.linalg.norm(f) * 0.25, state, f"{np.linalg.norm(f):.0f} N")
     ax.set_xlim(center[0] - span, center[0] + span)
     ax.set_ylim(center[1] - span, center[1] + span)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m, forward)")
-    ax.set_ylabel("y (m, left)")
-    ax.legend(loc="lower left", fontsize=7, ncol=2, framealpha=0.8)
+    ax.set_xlabel("x (m, forward)", fontsize=8)
+    ax.set_ylabel("y (m, left)", fontsize=8)
+    ax.tick_params(labelsize=7)
     ax.set_title("top view", fontsize=9)
 
 
-def _side_view(ax, model, data_xpos, traj, i):
+def _legend(fig, anchor):
+    """One legend for both views, beside them (the top view's own was over its markers)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+    h = [Line2D([], [], **_CP), Line2D([], [], **_ZMP), Line2D([], [], **_CMP),
+         Patch(color="0.55", label="support sole"), Patch(color="0.85", label="swing sole"),
+         Line2D([], [], ls="--", color="C0", lw=1.8, label="planned step"),
+         Line2D([], [], color="C2", lw=2.2, label="modified step"),
+         Line2D([], [], color=_PUSH, lw=3.5, label="push"),
+         Line2D([], [], color=_PUSH, lw=3.5, alpha=0.35, label=f"push ended\n(kept {PUSH_HOLD:g} s)")]
+    fig.legend(handles=h, loc="center left", bbox_to_anchor=anchor, fontsize=8, frameon=False,
+               handlelength=1.8, labelspacing=0.9)
+
+
+def _side_view(ax, model, data_xpos, traj, i, push=(np.zeros(2), 0), push_z=1.0):
     """Geoms projected on the x-z plane (matplotlib fallback for the 3-D view)."""
     import mujoco
     from matplotlib.patches import Circle
@@ -207,13 +309,18 @@ def _side_view(ax, model, data_xpos, traj, i):
             ax.add_patch(Circle((p[0], p[2]), s[0], color="C0", alpha=0.7))
     cx = float(traj["feet"][i].mean(0)[0])
     ax.axhline(0, color="0.3", lw=1)
-    ax.plot(traj["cp"][i][0], 0, "o", color="C3", ms=6)
-    ax.plot(traj["zmp"][i][0], 0, "s", color="C1", ms=5)
+    ax.plot(traj["cp"][i][0], 0, zorder=5, **_CP)
+    ax.plot(traj["zmp"][i][0], 0, zorder=5, **_ZMP)
+    f, state = push
+    if state and abs(f[0]) > 1e-3 * np.linalg.norm(f):  # (a sideways push has no x-z arrow)
+        d = np.array([f[0] / np.linalg.norm(f) * 0.3, 0.0])
+        _arrow(ax, np.array([cx - d[0], push_z]), d, state, f"{np.linalg.norm(f):.0f} N")
     ax.set_xlim(cx - 0.8, cx + 0.8)
     ax.set_ylim(-0.05, 1.55)
     ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
+    ax.set_xlabel("x (m, forward)", fontsize=8)
+    ax.set_ylabel("z (m)", fontsize=8)
+    ax.tick_params(labelsize=7)
     ax.set_title("side view (no OpenGL: matplotlib)", fontsize=9)
 
 
@@ -235,12 +342,14 @@ class _GLView:
         v = _GLView()
         v.r, v.model = r, model
         v.cam = mujoco.MjvCamera()
-        v.cam.distance, v.cam.elevation, v.cam.azimuth = 3.2, -15.0, 135.0
+        # looking down by more than half the vertical field of view (45 deg), so the floor
+        # fills the frame: at -15 deg the black beyond the horizon was its top third
+        v.cam.distance, v.cam.elevation, v.cam.azimuth = 2.6, -28.0, 135.0
         return v
 
-    def frame(self, data, traj, i, com_z):
+    def frame(self, data, traj, i, com_z, push=(np.zeros(2), 0)):
         import mujoco
-        self.cam.lookat[:] = [*traj["feet"][i].mean(0), 0.55]
+        self.cam.lookat[:] = [*traj["feet"][i].mean(0), 0.5]
         self.r.update_scene(data, self.cam)
         scn = self.r.scene
 
@@ -252,21 +361,179 @@ class _GLView:
                                 np.asarray(rgba, np.float32))
             scn.ngeom += 1
 
-        sphere([*traj["cp"][i], 0.005], [0.95, 0.1, 0.1, 1], 0.035)
-        sphere([*traj["zmp"][i], 0.005], [1.0, 0.55, 0.0, 1], 0.028)
+        sphere([*traj["cp"][i], 0.005], [0.84, 0.15, 0.16, 1], 0.04)
+        sphere([*traj["zmp"][i], 0.005], [1.0, 0.5, 0.05, 1], 0.032)
         if not bool(traj["in_ds"][i]):
-            sphere([*traj["nominal"][i], 0.005], [0.2, 0.4, 0.9, 0.8], 0.03)
-            sphere([*traj["target"][i], 0.005], [0.1, 0.7, 0.2, 1], 0.03)
-        f = traj["force"][i]
-        if np.linalg.norm(f) > 1e-6 and scn.ngeom < scn.maxgeom:
-            a = np.array([*traj["feet"][i].mean(0) - f / np.linalg.norm(f) * 0.4, com_z + 0.2])
-            b = a + np.array([*(f / np.linalg.norm(f) * 0.35), 0.0])
+            sphere([*traj["nominal"][i], 0.005], [0.12, 0.47, 0.71, 0.8], 0.035)
+            sphere([*traj["target"][i], 0.005], [0.17, 0.63, 0.17, 1], 0.035)
+        f, state = push
+        if state and scn.ngeom < scn.maxgeom:
+            u = f / np.linalg.norm(f)
+            a = np.array([*traj["feet"][i].mean(0) - u * 0.45, com_z + 0.2])
+            b = a + np.array([*(u * 0.4), 0.0])
             g = scn.geoms[scn.ngeom]
+            rgba = np.array([*_PUSH, 1.0 if state == 1 else 0.35], np.float32)
             mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ARROW, np.zeros(3), np.zeros(3),
-                                np.eye(3).ravel(), np.array([1, 0, 0, 1], np.float32))
-            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.02, a, b)
+                                np.eye(3).ravel(), rgba)
+            mujoco.mjv_connector(g, mujoco.mjtGeom.mjGEOM_ARROW, 0.03, a, b)
             scn.ngeom += 1
         return self.r.render()
+
+
+def _ffmpeg_exe() -> str | None:
+    """imageio-ffmpeg's ffmpeg (it ships one), else one on the PATH, else None."""
+    try:
+        import imageio_ffmpeg
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):  # not installed / its binary missing
+        return shutil.which("ffmpeg")
+
+
+def check_video_output(out: str | Path) -> Path:
+    """``out`` as a Path if a video can be written there, else a ConfigError saying why (the
+    suffix is not a format of :data:`VIDEO_FORMATS`, MP4 without an ffmpeg, a directory, a
+    directory that cannot be made or written). Its directory is made. ``capjax render`` calls
+    this before the rollout, so that a bad ``--out`` costs no compile."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if out.is_dir():
+        raise ConfigError(f"render output {out} is a directory: give a file path ending in "
+                          f"{' or '.join(VIDEO_FORMATS)}")
+    if suffix not in VIDEO_FORMATS:
+        fmts = "; ".join(f"{k}: {v}" for k, v in VIDEO_FORMATS.items())
+        raise ConfigError(f"render output {out}: cannot write "
+                          f"{repr(out.suffix) if out.suffix else 'a path without a suffix'}; "
+                          f"the video formats are {fmts}")
+    if suffix == ".mp4" and _ffmpeg_exe() is None:
+        raise ConfigError(f"render output {out}: MP4 needs ffmpeg: pip install "
+                          f"'capjax[video]' (imageio-ffmpeg, which brings its own) or put "
+                          f"ffmpeg on the PATH; or write a .gif")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ConfigError(f"render output {out}: cannot make its directory ({e})") from None
+    if not os.access(out.parent, os.W_OK):
+        raise ConfigError(f"render output {out}: directory {out.parent} is not writable")
+    return out
+
+
+def render_frames(traj: dict, *, robot: str | None = None, fps: int = 25,
+                  max_frames: int | None = None, width: int = 480, height: int = 400,
+                  gl: bool | None = None):
+    """The frames of :func:`render_video` (same arguments), an iterator of RGB uint8 arrays
+    (height x width x 3, all of one size); ``len()`` of it is the frame count."""
+    return _Frames(traj, robot, fps, max_frames, width, height, gl)
+
+
+class _Frames:
+    def __init__(self, traj, robot, fps, max_frames, width, height, gl):
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        self.traj = traj
+        self.idx, stride = frame_ticks(traj, fps, max_frames)
+        self.push = push_frames(traj, self.idx, stride)
+        self.model = self.data = self.view = None
+        self.sole, self.com_z = (0.13, 0.09, 0.065), 1.0
+        if robot is not None:
+            import mujoco
+
+            from capjax import robots
+            rb = robots.load_robot(robot)
+            self.model, self.data = rb.mj_model, mujoco.MjData(rb.mj_model)
+            s = rb.sole
+            self.sole = (float(s.front), float(s.rear), 0.5 * float(s.inner + s.outer))
+            self.com_z = float(rb.model_com_height)
+            if gl is not False:
+                self.view = _GLView.make(self.model, width, height)
+                if self.view is None and gl:
+                    raise ConfigError("no OpenGL context (set MUJOCO_GL=egl or osmesa, or "
+                                      "pass gl=False for the matplotlib views)")
+        self.three = robot is not None
+        # even pixel sizes: H.264 (yuv420p) needs them
+        fig = self.fig = plt.figure(figsize=(9.6 if self.three else 6.4, 4.6), dpi=100)
+        if self.three:
+            self.a3 = fig.add_axes([0.03, 0.1, 0.44, 0.76])
+            self.atop = fig.add_axes([0.55, 0.12, 0.3, 0.72])
+            _legend(fig, (0.855, 0.5))
+        else:
+            self.a3 = None
+            self.atop = fig.add_axes([0.1, 0.12, 0.62, 0.72])
+            _legend(fig, (0.76, 0.5))
+        self.title = fig.text(0.5, 0.945, "", ha="center", va="center", fontsize=10,
+                              family="monospace")
+        self.push_z = float(traj.get("push_height", self.com_z))
+
+    def __len__(self):
+        return len(self.idx)
+
+    def __iter__(self):
+        import matplotlib.pyplot as plt
+        try:
+            for k in range(len(self.idx)):
+                yield self.frame(k)
+        finally:
+            plt.close(self.fig)
+            if self.view is not None:  # its GL context, now (at exit its __del__ fails)
+                self.view.r.close()
+
+    def frame(self, k: int) -> np.ndarray:
+        traj, i = self.traj, int(self.idx[k])
+        push = (self.push[0][k], int(self.push[1][k]))
+        self.atop.clear()
+        _top_view(self.atop, traj, i, self.sole, 0.55, push)
+        self.title.set_text(caption(traj, i))
+        self.title.set_color("C3" if _fell_caption(traj, i) else "black")
+        if self.three:
+            import mujoco
+            self.a3.clear()
+            self.data.qpos[:] = traj["qpos"][i]
+            mujoco.mj_kinematics(self.model, self.data)
+            if self.view is not None:
+                self.a3.imshow(self.view.frame(self.data, traj, i, self.com_z, push))
+                self.a3.set_axis_off()
+                self.a3.set_title("MuJoCo (markers as in the top view)", fontsize=8)
+            else:
+                _side_view(self.a3, self.model, (self.data.geom_xpos, self.data.geom_xmat),
+                           traj, i, push, self.push_z)
+        self.fig.canvas.draw()
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+
+def _write_gif(frames, out: Path, fps: int, bar) -> None:
+    from PIL import Image
+    ims = []
+    for rgb in frames:
+        ims.append(Image.fromarray(rgb).quantize(GIF_COLOURS, method=Image.Quantize.FASTOCTREE,
+                                                 dither=Image.Dither.NONE))
+        if bar is not None:
+            bar.update(1)
+    ims[0].save(out, save_all=True, append_images=ims[1:], duration=round(1000 / fps), loop=0,
+                optimize=True, disposal=1)
+
+
+def _write_mp4(frames, out: Path, fps: int, bar) -> None:
+    exe = _ffmpeg_exe()
+    proc = None
+    try:
+        for rgb in frames:
+            if proc is None:
+                h, w = rgb.shape[:2]
+                proc = subprocess.Popen(
+                    [exe, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+                     "-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-an", "-c:v", "libx264",
+                     "-pix_fmt", "yuv420p", "-crf", "23", str(out)],
+                    stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+            proc.stdin.write(rgb.tobytes())
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if proc is not None:
+            proc.stdin.close()
+            err = proc.stderr.read().decode(errors="replace")
+            if proc.wait() != 0:
+                raise OSError(f"ffmpeg ({exe}) could not write {out}: {err.strip()[-500:]}")
 
 
 def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: int = 25,
@@ -277,91 +544,23 @@ def render_video(traj: dict, out: str | Path, *, robot: str | None = None, fps: 
     ``robot``: the robot's name for the full-body views (None: top view only, e.g. for the
     LIPM plant). ``fps``: frames per second of simulated time shown in real time;
     ``max_frames`` caps the frame count (the rollout's start is kept). ``gl``: force the
-    MuJoCo 3-D view on (error if impossible) or off; default: use it if it works.
+    MuJoCo 3-D view on (error if impossible) or off (then a matplotlib side view of the
+    robot's geoms beside the top view); default: use it if it works.
     ``progress``: a line with the frame count, then a progress bar over the frames.
     """
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib import animation
-
-    out = Path(out)
-    if out.suffix not in (".gif", ".mp4"):
-        raise ConfigError(f"render output {out}: the suffix must be .gif or .mp4")
-    if fps < 1:
-        raise ConfigError(f"fps = {fps} must be >= 1")
-    t = traj["time"]
-    dt = float(t[1] - t[0]) if len(t) > 1 else 0.005
-    stride = max(1, int(round(1.0 / (fps * dt))))
-    idx = np.arange(0, len(t), stride)
-    if max_frames is not None:
-        idx = idx[:max(1, int(max_frames))]
-    model = data = view = None
-    sole = (0.13, 0.09, 0.065)
-    if robot is not None:
-        import mujoco
-
-        from capjax import robots
-        rb = robots.load_robot(robot)
-        model, data = rb.mj_model, mujoco.MjData(rb.mj_model)
-        s = rb.sole
-        sole = (float(s.front), float(s.rear), 0.5 * float(s.inner + s.outer))
-        com_z = float(rb.model_com_height)
-        if gl is not False:
-            view = _GLView.make(model, width, height)
-            if view is None and gl:
-                raise ConfigError("no OpenGL context (set MUJOCO_GL=egl or osmesa, or pass "
-                                  "gl=False for the matplotlib views)")
-    three = robot is not None
-    fig = plt.figure(figsize=(9.6 if three else 5.2, 4.6), dpi=100)
-    if three:
-        a3 = fig.add_axes([0.04, 0.11, 0.46, 0.77])
-        atop = fig.add_axes([0.57, 0.12, 0.4, 0.74])
-    else:
-        a3 = None
-        atop = fig.add_axes([0.14, 0.12, 0.8, 0.74])
-    title = fig.text(0.5, 0.95, "", ha="center", va="center", fontsize=10, family="monospace")
-
-    def draw(k):
-        i = int(idx[k])
-        atop.clear()
-        _top_view(atop, traj, i, sole, 0.55)
-        title.set_text(caption(traj, i))
-        if three:
-            import mujoco
-            a3.clear()
-            data.qpos[:] = traj["qpos"][i]
-            mujoco.mj_kinematics(model, data)
-            if view is not None:
-                a3.imshow(view.frame(data, traj, i, com_z))
-                a3.set_axis_off()
-                a3.set_title("MuJoCo (push arrow red; CP red, ZMP orange, planned blue, "
-                             "modified green)", fontsize=7)
-            else:
-                _side_view(a3, model, (data.geom_xpos, data.geom_xmat), traj, i)
-        return []
-
-    anim = animation.FuncAnimation(fig, draw, frames=len(idx), blit=False)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if out.suffix == ".gif":
-        writer = animation.PillowWriter(fps=fps)
-    else:
-        if not animation.FFMpegWriter.isAvailable():
-            plt.close(fig)
-            raise ConfigError("MP4 needs ffmpeg on the PATH; write a .gif instead")
-        writer = animation.FFMpegWriter(fps=fps, bitrate=2400)
+    out = check_video_output(out)
+    frames = render_frames(traj, robot=robot, fps=fps, max_frames=max_frames, width=width,
+                           height=height, gl=gl)
     bar = None
     if progress:
         from tqdm import tqdm
-        print(f"rendering {len(idx)} frames -> {out} ...", flush=True)
-        bar = tqdm(total=len(idx), unit="frame", desc="render", dynamic_ncols=True)
+        print(f"rendering {len(frames)} frames -> {out} ...", flush=True)
+        bar = tqdm(total=len(frames), unit="frame", desc="render", dynamic_ncols=True)
     try:
-        anim.save(out, writer=writer, dpi=fig.dpi,  # (not savefig.dpi: frames of the stated size)
-                  progress_callback=(lambda i, n: bar.update(1)) if bar is not None else None)
+        (_write_gif if out.suffix.lower() == ".gif" else _write_mp4)(frames, out, fps, bar)
     finally:
         if bar is not None:
             bar.close()
-    plt.close(fig)
     return out
 
 

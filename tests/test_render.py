@@ -129,3 +129,119 @@ impulse = {values = [10.0, 20.0]}
         render.cell_inputs(res / "results.nc", {"direction": "90"})
     with pytest.raises(ConfigError, match="unknown dimensions"):
         render.cell_inputs(res / "results.nc", {"direction": "90", "impulse": "10", "x": "1"})
+
+
+# ---- frames from synthetic trajectories (no rollout): the push, the fall, the files ---------
+
+def _walk(T=4.0, dt=0.005, onset=1.02, dur=0.1, t_fall=None, robot=None):
+    """A made-up trajectory of the fields the frames draw: standing on two soles, the CP
+    wandering, one sideways push of 160 N at ``onset`` for ``dur`` s."""
+    n = int(round(T / dt))
+    t = np.arange(n) * dt
+    cp = np.stack([0.02 * np.sin(t), 0.05 * np.sin(2 * t)], 1)
+    f = np.zeros((n, 2))
+    f[(t >= onset - 1e-9) & (t < onset + dur - 1e-9)] = [0.0, 160.0]
+    z = np.zeros((n, 2))
+    tr = dict(time=t, feet=np.tile([[0.0, 0.1], [0.0, -0.1]], (n, 1, 1)),
+              support=(t // 0.6 % 2).astype(int), in_ds=(t % 0.6) < 0.1,
+              fall_mode=np.zeros(n, bool), nominal=z + [0.1, 0.1], target=z + [0.15, 0.12],
+              cp=cp, zmp=cp * 0.5, cmp=cp * 0.4, zmp_raw=cp * 0.5, dcmp=z.copy(),
+              time_shift=np.zeros(n), detected=np.zeros(n, bool), force=f,
+              record=dict(fell=np.asarray(t_fall is not None),
+                          t_fall=np.asarray(np.nan if t_fall is None else t_fall)))
+    if robot is not None:
+        from capjax import robots
+        tr["qpos"] = np.tile(robots.load_robot(robot).mj_model.qpos0, (n, 1))
+    return tr
+
+
+def test_push_frames_cover_every_frame_the_push_overlaps_then_hold_it():
+    tr = _walk()  # 0.1 s from 1.02 s; 25 fps: a frame per 8 ticks (0.04 s)
+    idx, stride = render.frame_ticks(tr, 25)
+    assert stride == 8 and len(idx) == 100
+    force, state = render.push_frames(tr, idx, stride)
+    # frames 25-27 ([1.00, 1.04) ... [1.08, 1.12)) overlap the push; the old sampling of one
+    # tick per frame drew it on 26 and 27 only
+    assert list(np.nonzero(state == 1)[0]) == [25, 26, 27]
+    assert np.allclose(force[state == 1], [0.0, 160.0])
+    held = np.nonzero(state == 2)[0]  # faded for PUSH_HOLD s after the push (ended 1.115 s)
+    assert held[0] == 28 and tr["time"][idx[held[-1]]] <= 1.115 + render.PUSH_HOLD
+    assert len(held) == 8 and not state[held[-1] + 1:].any() and not state[:25].any()
+    # a push shorter than a frame's window still shows
+    tr = _walk(onset=1.01, dur=0.01)
+    _, state = render.push_frames(tr, idx, stride)
+    assert list(np.nonzero(state == 1)[0]) == [25]
+
+
+def _push_pixels(rgb, alpha=1.0):
+    want = np.array(render.PUSH_RGB) * alpha + 255 * (1 - alpha)
+    return int((np.abs(rgb.astype(float) - want).max(-1) <= 3).sum())
+
+
+def test_push_arrow_is_in_the_frames_of_the_push():
+    frames = render.render_frames(_walk(T=1.6), max_frames=38)
+    imgs = {k: frames.frame(k) for k in (10, 24, 25, 26, 27, 30, 35, 36, 37)}
+    assert imgs[10].shape == (460, 640, 3)
+    solid = {k: _push_pixels(v) for k, v in imgs.items()}
+    faded = {k: _push_pixels(v, 0.35) for k, v in imgs.items()}
+    base = solid[10]  # before the push: the legend's entries only
+    assert base > 0 and faded[10] > 0
+    for k in (25, 26, 27):  # the push: the arrow (and its label) at full colour
+        assert solid[k] > base + 200, (k, solid)
+    for k in (30, 35):  # ended, held faded until 1.415 s (frame 35 shows 1.40 s)
+        assert solid[k] == base and faded[k] > faded[10] + 50, (k, solid, faded)
+    for k in (24, 36, 37):
+        assert solid[k] == base and faded[k] == faded[10], (k, solid, faded)
+
+
+def test_caption_says_fell_from_t_fall_on():
+    tr = _walk(t_fall=2.0)
+    i_fall = int(np.searchsorted(tr["time"], 2.0))
+    assert "FELL" not in render.caption(tr, i_fall - 1)
+    assert "FELL at 2.00 s" in render.caption(tr, i_fall)
+    assert "FELL at 2.00 s" in render.caption(tr, len(tr["time"]) - 1)
+    assert "FELL" not in render.caption(_walk(), len(tr["time"]) - 1)
+    # fell without a fall time (full body: ended unsettled): said over the last second
+    tr["record"]["t_fall"] = np.asarray(np.nan)
+    assert "FELL" not in render.caption(tr, i_fall)
+    assert "still falling at the end" in render.caption(tr, len(tr["time"]) - 1)
+
+
+def test_no_gl_gif_of_a_4_s_rollout_is_small_with_side_and_top_views(tmp_path):
+    tr = _walk(robot="chidori")
+    frames = render.render_frames(tr, robot="chidori", gl=False)
+    frames.frame(0)
+    assert frames.a3.get_title().startswith("side view") and frames.atop.get_title() == "top view"
+    out = render.render_video(tr, tmp_path / "walk.gif", robot="chidori", gl=False)
+    n, size = _frames(out)
+    assert n == 100 and size == (960, 460)  # 4 s at 25 fps
+    # 256 dithered colours a frame made GIFs of 10 MB and more; now about 0.6 MB (2 MB with
+    # MuJoCo's view)
+    assert out.stat().st_size < 2e6
+
+
+def test_mp4_is_written_and_readable(tmp_path):
+    import imageio_ffmpeg
+    out = render.render_video(_walk(T=1.0), tmp_path / "walk.mp4", fps=20)
+    n, secs = imageio_ffmpeg.count_frames_and_secs(str(out))
+    assert n == 20 and secs == pytest.approx(1.0, abs=0.06)
+
+
+def test_unwritable_output_fails_before_the_rollout(tmp_path, monkeypatch, capsys):
+    def no_rollout(*a, **k):
+        raise AssertionError("the rollout ran before the output was checked")
+
+    monkeypatch.setattr(render, "trajectory", no_rollout)
+    base = ["render", "--plant", "lipm", "--out"]
+    assert cli.main([*base, str(tmp_path / "x.avi")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot write '.avi'" in err and ".gif" in err and ".mp4" in err
+    assert cli.main([*base, str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    monkeypatch.setattr(render, "_ffmpeg_exe", lambda: None)
+    assert cli.main([*base, str(tmp_path / "x.mp4")]) == 2
+    assert "MP4 needs ffmpeg" in capsys.readouterr().err
+    assert cli.main([*base, str(tmp_path / "x.gif"), "--fps", "0"]) == 2
+    assert "fps = 0" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="cannot write a path without a suffix"):
+        render.check_video_output(tmp_path / "video")
