@@ -600,7 +600,8 @@ def cmd_render(args) -> int:
         raise ConfigError(f"--size {args.size!r}: write WIDTHxHEIGHT, e.g. 480x400") from None
     if not args.no_video:  # a format or place that cannot be written: said before the compile
         render.check_video_output(args.out)
-        render.frame_ticks({"time": np.zeros(1)}, args.fps)  # (checks --fps)
+        if args.fps < 1:
+            raise ConfigError(f"--fps {args.fps}: fps = {args.fps} must be >= 1")
     print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
           f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
           f"{float(push.onset):.2f} s", flush=True)

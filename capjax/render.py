@@ -278,7 +278,8 @@ def _legend(fig, anchor):
          Line2D([], [], ls="--", color="C0", lw=1.8, label="planned step"),
          Line2D([], [], color="C2", lw=2.2, label="modified step"),
          Line2D([], [], color=_PUSH, lw=3.5, label="push"),
-         Line2D([], [], color=_PUSH, lw=3.5, alpha=0.35, label=f"push ended\n(kept {PUSH_HOLD:g} s)")]
+         Line2D([], [], color=_PUSH, lw=3.5, alpha=0.35,
+                label=f"push ended\n(kept {PUSH_HOLD:g} s)")]
     fig.legend(handles=h, loc="center left", bbox_to_anchor=anchor, fontsize=8, frameon=False,
                handlelength=1.8, labelspacing=0.9)
 

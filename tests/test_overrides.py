@@ -166,8 +166,9 @@ def test_spec_command_keeps_comments_and_applies_set(tmp_path, capsys):
     sets = ["simulation.duration=6", "params.stride_limits.forward=0.35", "push.support=left"]
     assert cli.main(["spec", str(p), *[a for s in sets for a in ("--set", s)]]) == 0
     out = capsys.readouterr().out
-    for line in ("# my study: the left side is the weak one", 'robot = "chidori"   # the default robot',
-                 "phase = 0.5      # mid single support", "impulse = {values = [5.0, 40.0]}   # N s",
+    for line in ("# my study: the left side is the weak one",
+                 'robot = "chidori"   # the default robot', "phase = 0.5      # mid single support",
+                 "impulse = {values = [5.0, 40.0]}   # N s",
                  "duration = 6   # s: long enough to settle after the push"):
         assert line in out.splitlines(), line
     # it parses to what `capjax sweep SPEC --set ...` runs

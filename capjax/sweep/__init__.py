@@ -140,6 +140,7 @@ __all__ = [
     "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
     "MAX_CELLS", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec",
     "SweepInterrupted", "apply_overrides", "build_info", "check_size", "default_spec",
-    "edit_spec_text", "estimate", "find_boundary", "load_spec", "out_dir_lock", "param_paths", "read_params_file", "record_fields",
+    "edit_spec_text", "estimate", "find_boundary", "load_spec", "out_dir_lock", "param_paths",
+    "read_params_file", "record_fields",
     "run_boundary", "run_sweep", "strategies_for", "study_hash",
 ]
