@@ -209,7 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--push-duration", type=float, default=0.1, help="s")
     p.add_argument("--height", type=float, default=1.0, help="push height above the soles (m)")
     p.add_argument("--duration", type=float, default=4.0, help="rollout length (s)")
-    p.add_argument("--out", type=Path, default=Path("rollout.gif"), help="video path (.gif/.mp4)")
+    p.add_argument("--out", type=Path, default=Path("rollout.gif"),
+                   help="video path: .gif, or .mp4 (H.264; needs pip install 'capjax[video]' "
+                        "or ffmpeg on the PATH)")
     p.add_argument("--fps", type=int, default=25)
     p.add_argument("--max-frames", type=int, default=None, metavar="N")
     p.add_argument("--size", default="480x400", metavar="WxH", help="3-D view size in pixels")
@@ -235,11 +237,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "RESULTS, if any)")
 
     p = sub.add_parser("spec", help="print the default spec (or check and print SPEC)",
-                       description="Print the embedded default spec as TOML, or load SPEC "
-                       "(checking it) and print it normalised.")
+                       description="Print the embedded default spec, or load SPEC (checking "
+                       "it) and print it, with --set/--params applied and checked. A TOML "
+                       "spec keeps its comments and layout (a changed value keeps its "
+                       "comment); a YAML spec is printed as normalised TOML. E.g. capjax "
+                       "spec my_study.toml --set simulation.duration=6 > longer.toml")
     p.add_argument("spec", nargs="?", default=None, metavar="SPEC")
     p.add_argument("--plant", choices=PLANTS, default=None,
-                   help="print the embedded default study of this plant (default: mjx)")
+                   help="without SPEC: print the embedded default study of this plant "
+                        "(default: mjx); with SPEC: print SPEC on this plant")
+    _add_override_options(p)
 
     p = sub.add_parser("robot", help="bring your own robot: check an MJCF or robot "
                        "directory against what capjax needs",
@@ -591,6 +598,10 @@ def cmd_render(args) -> int:
         w, h = (int(x) for x in args.size.lower().split("x"))
     except ValueError:
         raise ConfigError(f"--size {args.size!r}: write WIDTHxHEIGHT, e.g. 480x400") from None
+    if not args.no_video:  # a format or place that cannot be written: said before the compile
+        render.check_video_output(args.out)
+        if args.fps < 1:
+            raise ConfigError(f"--fps {args.fps}: fps = {args.fps} must be >= 1")
     print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
           f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
           f"{float(push.onset):.2f} s", flush=True)
@@ -651,9 +662,25 @@ def _warning(msg: str) -> None:
 def cmd_spec(args) -> int:
     from capjax import sweep
     if args.spec is None:
-        sys.stdout.write(sweep.default_spec_text(args.plant))
+        text = sweep.default_spec_text(args.plant)
+    elif Path(args.spec).suffix in (".yaml", ".yml"):
+        text = None
     else:
-        sys.stdout.write(_load(args.spec, args.plant).to_toml())
+        text = Path(args.spec).read_text() if Path(args.spec).is_file() else None
+    spec = _load(args.spec, args.plant, args=args)  # every check, before anything is printed
+    if text is None:  # YAML (or a missing file, which _load has reported)
+        sys.stdout.write(spec.to_toml())
+        return 0
+    if args.spec is None and not args.sets and args.params is None:
+        sys.stdout.write(text)  # the embedded file, byte for byte
+        return 0
+    pfile = sweep.read_params_file(args.params) if args.params is not None else None
+    # what _load changed beyond --set/--params: the plant, and a robot path made absolute
+    # (relative to SPEC's directory, which the printed spec may not stay in)
+    top = {k: spec.raw[k] for k in ("plant", "robot")
+           if k in spec.raw and spec.raw[k] != sweep.apply_overrides(
+               sweep.read_spec(text), args.sets, pfile).get(k)}
+    sys.stdout.write(sweep.edit_spec_text(text, args.sets, pfile, top))
     return 0
 
 
