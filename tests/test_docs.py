@@ -51,9 +51,11 @@ def test_docs_build_without_warnings(site):
 def test_getting_started_page(site):
     _, out = site
     text = _text(out / "getting_started.html")
+    # (the README's showcase render command, whatever push it shows)
+    show = re.search(r"capjax render --impulse \S+ --direction \S+ --out push\.gif",
+                     (ROOT / "README.md").read_text()).group(0)
     for s in ("pip install -e . && capjax sweep", "python -m pytest -q -n 2 --dist loadfile",
-              "capjax spec --plant lipm > my_study.toml", "results.load_results(",
-              "capjax render --impulse 16 --direction 90 --out push.gif",
+              "capjax spec --plant lipm > my_study.toml", "results.load_results(", show,
               "capjax tune studies/tune_stride.toml"):
         assert s in text, s
     # the README's two commands, as the README writes them

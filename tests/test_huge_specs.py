@@ -112,8 +112,8 @@ def test_the_estimate_is_printed_before_a_large_sweep(capsys):
 def test_cli_refuses_and_max_cells_confirms(tmp_path, monkeypatch, capsys):
     p = tmp_path / "huge.toml"
     p.write_text(HUGE)
-    assert cli.main(["spec", str(p)]) == 0  # prints the spec; builds no axis
-    assert "num = 1000000000" in capsys.readouterr().out
+    assert cli.main(["spec", str(p)]) == 0  # prints the spec as written; builds no axis
+    assert "num = 1e9" in capsys.readouterr().out
     assert cli.main(["sweep", str(p), "--out", str(tmp_path / "h"), "--no-progress"]) == 2
     assert "24,000,000,000 cells" in capsys.readouterr().err
     # a small sweep above a (lowered) limit: refused, then run once confirmed
