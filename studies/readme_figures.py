@@ -30,7 +30,7 @@ FRAME_TIME = 1.7  # s
 
 def showcase_push() -> tuple[float, float]:
     text = (ROOT / "README.md").read_text()
-    m = re.search(r"capjax render --impulse (\S+) --direction (\S+)", text)
+    m = re.search(r"capjax render --impulse ([0-9.]+) --direction (-?[0-9.]+)", text)
     return float(m.group(1)), float(m.group(2))
 
 
