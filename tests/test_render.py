@@ -207,17 +207,18 @@ def test_caption_says_fell_from_t_fall_on():
     assert "still falling at the end" in render.caption(tr, len(tr["time"]) - 1)
 
 
-def test_no_gl_gif_of_a_4_s_rollout_is_small_with_side_and_top_views(tmp_path):
-    tr = _walk(robot="chidori")
+def test_no_gl_gif_of_a_rollout_is_small_with_side_and_top_views(tmp_path):
+    # (1 s of walking: the size per second of a 4 s GIF, at a quarter of the drawing time)
+    tr = _walk(robot="chidori", T=1.0, onset=0.4)
     frames = render.render_frames(tr, robot="chidori", gl=False)
     frames.frame(0)
     assert frames.a3.get_title().startswith("side view") and frames.atop.get_title() == "top view"
     out = render.render_video(tr, tmp_path / "walk.gif", robot="chidori", gl=False)
     n, size = _frames(out)
-    assert n == 100 and size == (960, 460)  # 4 s at 25 fps
-    # 256 dithered colours a frame made GIFs of 10 MB and more; now about 0.6 MB (2 MB with
-    # MuJoCo's view)
-    assert out.stat().st_size < 2e6
+    assert n == 25 and size == (960, 460)  # 1 s at 25 fps
+    # 256 dithered colours a frame made 4 s GIFs of 10 MB and more; now about 0.6 MB (2 MB
+    # with MuJoCo's view): below 0.5 MB a second
+    assert out.stat().st_size < 5e5
 
 
 def test_mp4_is_written_and_readable(tmp_path):
