@@ -80,6 +80,13 @@ def _count(text: str) -> int:
     return v
 
 
+def _add_lipm_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-lipm-overlay", action="store_true",
+                   help="full-body results: do not run the LIPM with the same controller "
+                        "parameters (seconds) to draw its region over region.png (written "
+                        "to lipm_region.nc)")
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--chunk", type=int, default=None, metavar="N",
                    help="cells per compiled batch (default 1024 LIPM, 32 MJX; rounded up "
@@ -148,6 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_override_options(p)
     p.add_argument("--no-boundary", action="store_true", help="skip the [boundary] bisection")
     p.add_argument("--no-plots", action="store_true", help="write no figures")
+    _add_lipm_option(p)
 
     p = sub.add_parser("boundary", help="bisect the largest recoverable push of SPEC's "
                        "[boundary]", description="Batched bisection of the largest "
@@ -235,6 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--boundary", type=Path, default=None, metavar="BOUNDARY.nc",
                    help="boundary results for the region plot (default: boundary.nc beside "
                         "RESULTS, if any)")
+    _add_lipm_option(p)
 
     p = sub.add_parser("spec", help="print the default spec (or check and print SPEC)",
                        description="Print the embedded default spec, or load SPEC (checking "
@@ -329,6 +338,45 @@ def _same_spec(path: Path, spec, kind: str = "boundary"):
     ok = (a.get("kind") == kind and a.get("spec") == spec.to_toml()
           and a.get("capjax_code") == sweep.build_info(spec.plant)["code"])
     return old if ok else None
+
+
+def _lipm_overlay(spec, ds, bd, out: Path, say=print):
+    """The LIPM's region for full-body ``spec`` (:func:`capjax.sweep.lipm_region`) with
+    the source of the region plot (boundary.nc if it has directions, else the grid), kept
+    in ``out``/lipm_region.nc (reused while of the same study and capjax build); None for a
+    LIPM spec or when no region is drawn. A failure is a warning: the full-body figures
+    still come."""
+    from capjax import results, sweep
+    from capjax.errors import CapjaxError
+    if spec.plant != "mjx":
+        return None  # (LIPM over LIPM says nothing)
+    if bd is not None and "direction" in bd.dims:
+        source = "boundary"
+    elif ds is not None and "direction" in ds.dims and results.size_dim(ds) and \
+            ds.sizes["direction"] > 2:
+        source = "grid"
+    else:
+        return None
+    path = out / "lipm_region.nc"
+    if path.exists():
+        try:
+            old = results.load_results(path)
+            a = old.attrs
+            if (a.get("kind") == "lipm_region" and a.get("source") == source
+                    and a.get("source_study") == sweep.study_hash(spec)
+                    and a.get("capjax_code") == sweep.build_info("lipm")["code"]):
+                return old
+        except Exception:  # noqa: BLE001 -- unreadable: recompute
+            pass
+    say(f"LIPM overlay: the {source} of {spec.name!r} on the LIPM plant with the same "
+        f"controller parameters -> {path}", flush=True)
+    try:
+        lipm = sweep.lipm_region(spec, source)
+    except CapjaxError as e:
+        _warning(f"no LIPM overlay on region.png ({e})")
+        return None
+    results.save_results(lipm, path)
+    return lipm
 
 
 def _timing_line(what, ds) -> str:
@@ -483,7 +531,10 @@ def _sweep(args, spec, out) -> int:
     if not writer:
         return 0
     if not args.no_plots:
-        written += plot.plot_all(ds, out, boundary=bd)
+        lipm = None if args.no_lipm_overlay else _lipm_overlay(spec, ds, bd, out, say)
+        if lipm is not None:
+            written.append(out / "lipm_region.nc")
+        written += plot.plot_all(ds, out, boundary=bd, lipm=lipm)
     src = bd if bd is not None else ds
     line = _region_line(src) if src is not None else None
     if line:
@@ -629,7 +680,8 @@ def cmd_plot(args) -> int:
     if ds.attrs.get("kind") == "boundary":
         if args.boundary is not None:
             raise ConfigError(f"--boundary: {args.results} is itself a boundary result")
-        written = plot.plot_all(None, out, boundary=ds)
+        lipm = _plot_lipm(args, ds, None, ds, out)
+        written = plot.plot_all(None, out, boundary=ds, lipm=lipm)
     else:
         bd = None
         bpath = args.boundary or args.results.parent / "boundary.nc"
@@ -646,13 +698,32 @@ def cmd_plot(args) -> int:
                 _warning(f"{bpath} is of another study than {args.results} (they differ in "
                          f"{', '.join(diff)}): not drawn; the region comes from the grid")
                 bd = None
-        written = plot.plot_all(ds, out, boundary=bd)
+        lipm = _plot_lipm(args, ds, ds, bd, out)
+        written = plot.plot_all(ds, out, boundary=bd, lipm=lipm)
+    if written and lipm is not None:
+        written.insert(0, out / "lipm_region.nc")
     if not written:
         raise ResultsFileError(
             f"no figure applies to {args.results} (dims {', '.join(ds.dims) or 'none'}): the "
             f"figures need a direction axis or a push-size axis (impulse or magnitude)")
     _report(out, written)
     return 0
+
+
+def _plot_lipm(args, src, ds, bd, out: Path):
+    """`capjax plot`'s LIPM overlay (:func:`_lipm_overlay`) of full-body results."""
+    from capjax import sweep
+    from capjax.errors import CapjaxError
+    if args.no_lipm_overlay or src.attrs.get("plant") != "mjx":
+        return None
+    try:
+        spec = sweep.load_spec(src.attrs["spec"])
+    except CapjaxError as e:  # (e.g. the robot of another machine's results)
+        _warning(f"no LIPM overlay on region.png: the results' spec does not load here ({e})")
+        return None
+    out.mkdir(parents=True, exist_ok=True)
+    lipm = _lipm_overlay(spec, ds, bd, out)
+    return lipm
 
 
 def _warning(msg: str) -> None:

@@ -46,6 +46,7 @@ COMBO_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#2ca089", "#c39bd3", "#8e7cc3"
                 "#b7950b", "#6c3483", "#d62728")
 OUTCOME_COLORS = ("#a6d96a", "#fee08b", "#f46d43", "#7f0000", "#6baed6")
 DIVERGED_COLOR = "#000000"
+LIPM_LABEL = "LIPM model (same parameters)"
 
 plt.rcParams.update({"font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10,
                      "legend.fontsize": 9, "xtick.labelsize": 9, "ytick.labelsize": 9,
@@ -204,17 +205,35 @@ def _category_legend(fig, codes, labels=results.OUTCOMES, colors=OUTCOME_COLORS,
     fig.legend(handles=h, loc="outside right center", frameon=False, title=title)
 
 
-def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS):
+def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS,
+                lipm: xr.Dataset | None = None):
     """Polar push-recovery region (largest recoverable impulse vs direction). From a grid
     with direction and push size only, the cells are drawn too (recovered / fell), so
-    recovered pushes above the first fall (a non-monotone outcome) show."""
+    recovered pushes above the first fall (a non-monotone outcome) show.
+
+    ``lipm``: a :func:`capjax.sweep.lipm_region` Dataset of a full-body ``ds`` (the same
+    region dims), drawn dashed as "LIPM model (same parameters)": what the reduced model
+    promises; directions where every LIPM push recovered are marked (at least that)."""
     da = region_data(ds)
+    if lipm is not None:
+        if ds.attrs.get("plant") == "lipm":
+            raise ValueError("plot_region(lipm=...): ds is itself a LIPM result; the LIPM "
+                             "overlay is for full-body (plant 'mjx') results")
+        if set(lipm["lipm_largest"].dims) != set(da.dims):
+            raise ValueError(f"plot_region(lipm=...): lipm_largest has dims "
+                             f"{lipm['lipm_largest'].dims}, the region {da.dims}: pass the "
+                             f"lipm_region of the same spec and source (grid or boundary)")
     from_grid = ds.attrs.get("kind") != "boundary"
     if "direction" not in da.dims:
         raise ValueError("a region plot needs a 'direction' dimension")
     facet = _facet_dim(da, ("direction",))
     curve = _curve_dim(da, ("direction", facet))
     da, note = _fixed_note(da, {"direction", facet, curve})
+    if lipm is not None:
+        ldir = lipm["lipm_largest"].sel(direction=da["direction"].values)
+        lda, _ = _fixed_note(ldir, {"direction", facet, curve})
+        ltop, _ = _fixed_note(lipm["lipm_topped_out"].sel(direction=da["direction"].values),
+                              {"direction", facet, curve})
     facets = [None] if facet is None else list(da[facet].values)
     n = len(facets)
     fig, axs = plt.subplots(1, n, figsize=(4.3 * n, 4.9), subplot_kw={"projection": "polar"},
@@ -234,6 +253,8 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
         set(ds["fell"].dims) == {"direction", size}
     if cells:
         rmax = max(rmax, float(np.max(ds[size].values)))
+    if lipm is not None and np.isfinite(lda.values).any():
+        rmax = max(rmax, float(np.nanmax(lda.values)))
     handles = []
     radii = []
     for ax, fv in zip(axs[0], facets):
@@ -266,6 +287,32 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
                          else _fmt(curve, cv))
             if ax is axs[0][0]:
                 handles.append(h)
+        if lipm is not None:
+            lsub = lda if facet is None else lda.sel({facet: fv})
+            tsub = ltop if facet is None else ltop.sel({facet: fv})
+            for ci, cv in enumerate(curves):
+                line = lsub if curve is None else lsub.sel({curve: cv})
+                top = (tsub if curve is None else tsub.sel({curve: cv})).values[order]
+                r = np.nan_to_num(line.values[order], nan=0.0)
+                radii.append(r)
+                t = th
+                if closed:
+                    t, r = np.append(t, t[0] + 2 * np.pi), np.append(r, r[0])
+                h, = ax.plot(t, r, ls=(0, (4, 2.5)), lw=1.4, zorder=2.4,
+                             color="0.15" if curve is None else colors[ci],
+                             label=LIPM_LABEL)
+                if ax is axs[0][0] and ci == 0:
+                    handles.append(h)
+                if top.any():
+                    # the grid (or the bisection's high) ran out before the LIPM fell
+                    ht = ax.scatter(th[top], r[:len(th)][top], marker="^", s=22, zorder=2.5,
+                                    facecolors="none", edgecolors="0.15" if curve is None
+                                    else colors[ci], lw=0.9,
+                                    label=f"LIPM recovered every push up to {lipm.attrs['size_max']:g} "
+                                          f"{units} (at least)")
+                    if ax is axs[0][0] and not any(x.get_label() == ht.get_label()
+                                                    for x in handles):
+                        handles.append(ht)
         _direction_axes(ax)
         ax.set_rlim(0, rmax * 1.08)
         ax.set_rlabel_position(_rlabel_angle(th, radii, ax.get_yticks()) if cells else -22.5)
@@ -280,9 +327,18 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
     if extra:
         sup += f"\n{extra}"
     fig.suptitle(sup, y=1.0)
-    if curve is not None or cells:
+    if curve is not None or cells or lipm is not None:
+        rows = (len(handles) + 2) // 3
         fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 3),
-                   bbox_to_anchor=(0.5, -0.06), frameon=False)
+                   bbox_to_anchor=(0.5, -0.06 - 0.035 * (rows - 1)), frameon=False)
+    if lipm is not None:
+        n_top = int(np.asarray(ltop.values).sum())
+        fig.text(0.5, -0.08 - 0.035 * rows,
+                 f"{LIPM_LABEL}: {lipm.attrs.get('params_note', '')}; same gait and pushes"
+                 + (f"; {n_top} of {ltop.size} LIPM values are the top of its "
+                    f"{'grid' if lipm.attrs.get('source') == 'grid' else 'bisection range'} "
+                    f"({lipm.attrs['size_max']:g} {units}): at least that" if n_top else ""),
+                 ha="center", va="top", fontsize=7.5, wrap=True)
     fig.tight_layout()
     return _save(fig, stem, formats)
 
@@ -609,18 +665,22 @@ def plot_fall_detection(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
 # ---- everything ---------------------------------------------------------------------------
 
 def plot_all(ds: xr.Dataset | None, out_dir, boundary: xr.Dataset | None = None,
-             formats=FORMATS) -> list[Path]:
+             formats=FORMATS, lipm: xr.Dataset | None = None) -> list[Path]:
     """Every figure the data supports, into ``out_dir``; returns the written paths.
     ``region`` comes from ``boundary`` if given, else from the grid (needs direction and
-    a push-size dimension)."""
+    a push-size dimension). ``lipm``: the :func:`capjax.sweep.lipm_region` of a full-body
+    study, drawn over the region (its ``source`` must be the region's: "boundary" or
+    "grid"; ``capjax sweep``/``capjax plot`` compute it for full-body results)."""
     out_dir = Path(out_dir)
     paths: list[Path] = []
     title = None
     if boundary is not None and "direction" in boundary.dims:
-        paths += plot_region(boundary, out_dir / "region", formats=formats)
+        paths += plot_region(boundary, out_dir / "region", formats=formats,
+                             lipm=_lipm_for(lipm, "boundary"))
     elif ds is not None and "direction" in ds.dims and results.size_dim(ds) and \
             ds.sizes["direction"] > 2:
-        paths += plot_region(ds, out_dir / "region", title=title, formats=formats)
+        paths += plot_region(ds, out_dir / "region", title=title, formats=formats,
+                             lipm=_lipm_for(lipm, "grid"))
     if ds is None:
         return paths
     size = results.size_dim(ds)
@@ -634,6 +694,14 @@ def plot_all(ds: xr.Dataset | None, out_dir, boundary: xr.Dataset | None = None,
     paths += plot_regimes(ds, out_dir / "regimes", formats)
     paths += plot_fall_detection(ds, out_dir / "fall_detection", formats)
     return paths
+
+
+def _lipm_for(lipm, source):
+    if lipm is not None and lipm.attrs.get("source") != source:
+        raise ValueError(f"plot_all(lipm=...): the region comes from the {source}, the LIPM "
+                         f"overlay from the {lipm.attrs.get('source')!r}: compute it with "
+                         f"lipm_region(spec, source={source!r})")
+    return lipm
 
 
 def plot_tune(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:

@@ -110,7 +110,9 @@ Layout (each module one job; this package re-exports the names other modules use
 their batched inputs), ``mjx_setup`` (the full-body plant of a sweep), ``runner`` (chunk
 sizes, the compiled batch, :class:`Runner`), ``size`` (cell limit and estimates),
 ``outdir`` (out directories: lock, manifest, chunk files), ``run`` (:func:`run_sweep`),
-``boundary`` (bisection); ``_checks`` holds the value checks they share. The record
+``boundary`` (bisection), ``counterpart`` (the LIPM run with a full-body spec's
+resolved parameters: :func:`lipm_region`, the dashed curve on a full-body region.png);
+``_checks`` holds the value checks they share. The record
 fields are :mod:`capjax.records`'.
 """
 
@@ -130,6 +132,7 @@ from capjax.sweep.run import SweepInterrupted, run_sweep
 from capjax.sweep.runner import (ACCEL_CHUNKS, DEFAULT_CHUNK, DEFAULT_CHUNKS, MEMORY_FRACTION,
                                  Runner, _batch_fn, _devices, _precision, choose_chunk,
                                  device_memory, effective_chunk)
+from capjax.sweep.counterpart import lipm_counterpart, lipm_region
 from capjax.sweep.size import MAX_CELLS, STEP_RATES, check_size, estimate
 from capjax.sweep.spec import (DEFAULT_SPECS, MAX_BISECTIONS, BoundarySpec, SweepSpec,
                                _build_spec, _canon, apply_overrides, default_spec,
@@ -140,7 +143,8 @@ __all__ = [
     "Axis", "BoundarySpec", "DEFAULT_SPECS", "Grid", "MJX_RECORD_FIELDS", "MjxSweepConfig",
     "MAX_CELLS", "PUSH_AXES", "RECORD_FIELDS", "STRATEGY_SETS", "SweepSpec",
     "SweepInterrupted", "apply_overrides", "build_info", "check_size", "default_spec",
-    "edit_spec_text", "estimate", "find_boundary", "load_spec", "out_dir_lock", "param_paths",
+    "edit_spec_text", "estimate", "find_boundary", "lipm_counterpart", "lipm_region",
+    "load_spec", "out_dir_lock", "param_paths",
     "read_params_file", "record_fields",
     "run_boundary", "run_sweep", "strategies_for", "study_hash",
 ]
