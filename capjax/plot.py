@@ -4,10 +4,11 @@
   impulse (N s) vs push direction (forward up, left to the left), one curve per strategy
   set or parameter value, one panel per support side / phase.
 * :func:`plot_heatmaps` -- capturability margin (cm) and outcome over push size x onset.
-* :func:`plot_strategy_map` -- which strategy the controller needed (ZMP only / step
-  position / step timing / angular momentum / fall detected) over the same plane.
+* :func:`plot_strategy_map` -- which of the paper's strategies the controller reached
+  (ZMP only / landing position / position + timing / + angular momentum / fall detected,
+  and falls the detector missed) over the same plane, thresholds on the figure.
 * :func:`plot_regimes` -- the strategy quantities along the push size at one onset, with
-  the regime bands and their boundaries.
+  the bands of the same categories and their boundaries.
 * :func:`plot_outcome_polar` -- one push size over direction x onset: the outcome per
   cell on a polar map (e.g. the 500 N JAXON study), one panel per further dimension.
 * :func:`plot_tune` -- a tuning run: loss, objective and worst margin, and the tuned
@@ -41,9 +42,8 @@ __all__ = ["plot_all", "plot_fall_detection", "plot_heatmaps", "plot_outcome_pol
 FORMATS = ("png", "pdf")
 _TIMING_DIMS = ("onset", "phase")
 _PHASE_DIMS = ("support", "phase", "onset", "step")
-STRATEGY_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#9b59b6", "#d62728")
-COMBO_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#2ca089", "#c39bd3", "#8e7cc3",
-                "#b7950b", "#6c3483", "#d62728")
+#: Colours of :data:`capjax.results.STRATEGY_CATEGORIES` (the last: a fall not detected).
+STRATEGY_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#9b59b6", "#d62728", "#6b3e26")
 OUTCOME_COLORS = ("#a6d96a", "#fee08b", "#f46d43", "#7f0000", "#6baed6")
 DIVERGED_COLOR = "#000000"
 LIPM_LABEL = "LIPM model (same parameters)"
@@ -495,18 +495,14 @@ def plot_strategy_map(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     def draw(ax, xe, ye, z):
         return ax.pcolormesh(xe, ye, z, cmap=cmap, norm=norm, shading="flat")
 
-    th = results.engagement_thresholds(ds)
-    am = results.am_measure(ds)
-    title = ("strategy needed\n(above the unpushed cells: shift > "
-             f"{1e3 * th['step_shift']:.0f} mm, step time > {1e3 * th['time_shortened']:.0f} ms, "
-             f"{'AM request' if am == 'am_request' else 'CMP offset'} > {1e3 * th[am]:.0f} mm)")
+    title = "strategy reached\n" + results.thresholds_note(ds, sep="\n")
 
     def legend(fig, axs, m):
         _category_legend(fig, cat.values, results.STRATEGY_CATEGORIES, STRATEGY_COLORS,
                          title=title)
 
     return _plane_figure(ds, results.strategy_used, draw, stem,
-                         "Strategy the controller needed", formats, legend)
+                         "Strategy the controller reached (the paper's order)", formats, legend)
 
 
 # ---- 1-D along the push size --------------------------------------------------------------
@@ -530,11 +526,15 @@ def _line_slices(ds, size, max_curves=4):
 
 
 def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
-    """Strategy quantities vs push size with the regime bands (ZMP only / position /
-    timing / angular momentum / fall detected) of the first curve."""
+    """Strategy quantities vs push size with the regime bands of the first curve: the
+    paper's categories (:func:`capjax.results.strategy_used`: ZMP only / landing position
+    / position + timing / + angular momentum / fall detected / fell, not detected)."""
     size = results.size_dim(ds)
     if size is None:
         raise ValueError("a regime plot needs an impulse or magnitude dimension")
+    # categories from the whole sweep (its unpushed cells set the thresholds), as on the
+    # strategy map, then sliced like the curves
+    ds = ds.assign(_strategy_code=results.strategy_used(ds))
     sub, curve, curves, note = _line_slices(ds, size)
     x = np.asarray(sub[size].values, float)
     o = np.argsort(x)
@@ -556,7 +556,7 @@ def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
             axs[2].plot(x, g("am_request", 100), ls, color="C5", label="AM request" + lab)
         axs[3].plot(x, g("margin", 100), ls, color="C3", label="margin" + lab)
         if ci == 0:
-            cat = results.strategy_combination(line).values
+            cat = line["_strategy_code"].values
             _bands(axs, x, cat)
             band_codes = sorted(set(cat.tolist()) - {-1})
     axs[0].set_ylabel("step shift (cm)")
@@ -572,11 +572,12 @@ def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
-    h = [Patch(color=COMBO_COLORS[i], alpha=0.45, label=results.COMBINATIONS[i])
+    h = [Patch(color=STRATEGY_COLORS[i], alpha=0.45, label=results.STRATEGY_CATEGORIES[i])
          for i in band_codes]
     fig.legend(handles=h, loc="lower center", ncol=min(len(h), 3),
-               bbox_to_anchor=(0.5, -0.06 - 0.025 * ((len(h) - 1) // 3)), frameon=False,
-               title="strategies engaged" + (f" ({_fmt(curve, curves[0])})" if curve else ""))
+               bbox_to_anchor=(0.5, -0.08 - 0.025 * ((len(h) - 1) // 3)), frameon=False,
+               title="strategy reached" + (f" ({_fmt(curve, curves[0])})" if curve else "")
+               + "\n" + results.thresholds_note(ds))
     fig.suptitle("Strategies engaged vs push size" + (f"\n{note}" if note else ""))
     fig.tight_layout()
     return _save(fig, stem, formats)
@@ -601,7 +602,7 @@ def _bands(axs, x, cat):
     for ax in axs:
         for a, b, c in runs:
             if c >= 0:
-                ax.axvspan(a, b, color=COMBO_COLORS[c], alpha=0.45, lw=0)
+                ax.axvspan(a, b, color=STRATEGY_COLORS[c], alpha=0.45, lw=0)
         for a, b, c in runs[1:]:
             ax.axvline(a, color="k", lw=0.6, alpha=0.6)
     span = (x[-1] - x[0]) if len(x) > 1 else 1.0

@@ -34,12 +34,14 @@ from capjax.records import RECORD_FIELDS, record_fields
 __all__ = [
     "OUTCOMES", "STRATEGY_CATEGORIES", "aggregate", "boundary_from_grid", "build_dataset",
     "build_boundary_dataset", "check_result", "load_results", "outcome", "provenance",
-    "same_closed_loop", "save_results", "strategy_used", "unpushed_baseline",
+    "same_closed_loop", "save_results", "strategy_used", "thresholds_note",
+    "unpushed_baseline",
 ]
 
-#: Codes of :func:`strategy_used` (-1: diverged).
-STRATEGY_CATEGORIES = ("ZMP only", "step position", "step timing", "angular momentum",
-                       "fall detected")
+#: Codes of :func:`strategy_used` (-1: diverged): the paper's strategies in the order the
+#: controller engages them (Sec. III, Fig. 9), then a fall the detector missed.
+STRATEGY_CATEGORIES = ("ZMP only", "landing position", "position + timing",
+                       "+ angular momentum", "fall detected", "fell (not detected)")
 #: Codes of :func:`outcome` (-1: diverged).
 OUTCOMES = ("recovered", "recovered, fall detected", "fell, detected", "fell, undetected",
             "fall motion completed")
@@ -410,24 +412,57 @@ def _engaged(ds, dt, shift_tol, cmp_tol):
 
 def strategy_used(ds: xr.Dataset, dt: float | None = None, shift_tol: float = SHIFT_TOL,
                   cmp_tol: float = AM_TOL) -> xr.DataArray:
-    """Highest strategy each rollout needed, coded as :data:`STRATEGY_CATEGORIES`:
-    0 ZMP only, 1 step position (step_shift > ``shift_tol`` = 1 mm), 2 step timing (a
-    step time changed by more than one tick ``dt``, s; default the sweep's dt), 3 angular
-    momentum (the request ``am_request`` > ``cmp_tol`` = 5 mm; :func:`am_measure`), 4 fall
-    detected; -1 diverged. Where the
-    sweep has unpushed cells (size 0), each threshold is taken above their largest value
-    (:func:`unpushed_baseline`; 0 for the LIPM, a few cm of CMP offset on the full body)."""
+    """The paper's strategy each rollout reached, coded as :data:`STRATEGY_CATEGORIES`
+    (the highest applies):
+
+    0 ZMP only: none of the below.
+    1 landing position: the landing shifted (``step_shift`` > ``shift_tol`` = 1 mm), no
+      step time changed and no angular momentum was requested.
+    2 position + timing: a step time changed by more than one tick ``dt`` (s; default the
+      sweep's dt; shortened or extended), with or without a shift (the controller changes
+      the timing first and the position after it, Sec. III-C), no angular momentum.
+    3 + angular momentum: the request (``am_request`` > ``cmp_tol`` = 5 mm of CMP offset;
+      :func:`am_measure`), whatever the shift and timing.
+    4 fall detected: the detector fired (whether the robot then fell or, with the fall
+      motion off, recovered).
+    5 fell (not detected): the robot fell and the detector never fired -- a miss, which
+      is not one of the controller's strategies.
+
+    -1: diverged. Each threshold applies above the largest value among the sweep's
+    unpushed cells (size 0; :func:`unpushed_baseline`; 0 for the LIPM, a few mm of request
+    on the full body): :func:`engagement_thresholds` gives the values used."""
     pos, tim, am = _engaged(ds, dt, shift_tol, cmp_tol)
     cat = xr.zeros_like(ds["margin"], dtype=np.int8)
     cat = xr.where(pos, 1, cat)
     cat = xr.where(tim, 2, cat)
     cat = xr.where(am, 3, cat)
-    cat = xr.where(ds["detected"].astype(bool), 4, cat)
+    det = ds["detected"].astype(bool)
+    cat = xr.where(det, 4, cat)
+    cat = xr.where(ds["fell"].astype(bool) & ~det, 5, cat)
     cat = xr.where(ds["diverged"].astype(bool), -1, cat).astype(np.int8)
     cat.name = "strategy"
     cat.attrs = {"flag_values": list(range(len(STRATEGY_CATEGORIES))),
                  "flag_meanings": " | ".join(STRATEGY_CATEGORIES)}
     return cat
+
+
+def thresholds_note(ds: xr.Dataset, dt: float | None = None, sep: str = ", ") -> str:
+    """The thresholds of :func:`strategy_used` in words, for figures, e.g. 'thresholds
+    above the unpushed cells' largest value: landing shift > 1.0 mm, step time change >
+    5 ms, AM request > 6.3 mm' (``sep`` between the items, e.g. a newline)."""
+    th = engagement_thresholds(ds, dt)
+    am = am_measure(ds)
+    ts, te = 1e3 * th["time_shortened"], 1e3 * th["time_extended"]
+    tim = (f"{ts:.0f} ms" if round(ts) == round(te)
+           else f"{ts:.0f} ms (shortened) / {te:.0f} ms (extended)")
+    size = size_dim(ds)
+    head = ("thresholds above the unpushed cells' largest value" if size is not None
+            and np.any(ds[size].values == 0) else "thresholds (no unpushed cells to take "
+            "as the baseline)")
+    items = [f"landing shift > {1e3 * th['step_shift']:.1f} mm",
+             f"step time change > {tim}",
+             f"{'AM request' if am == 'am_request' else 'CMP offset'} > {1e3 * th[am]:.1f} mm"]
+    return f"{head}:{' ' if sep == ', ' else sep}{sep.join(items)}"
 
 
 #: Labels of :func:`strategy_combination` codes 0-8.

@@ -136,3 +136,71 @@ def test_margin_heat_map_shows_diverged_cells_in_their_own_colour(tmp_path, monk
     assert fig.axes[0].get_facecolor() == to_rgba(plot.DIVERGED_COLOR)
     labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
     assert any(t.startswith(f"diverged ({int(ds['diverged'].sum())}") for t in labels)
+
+
+def _cells(**cols):
+    """Hand-made cells along the impulse (cell 0 unpushed): the strategy records given,
+    the rest zero / False."""
+    n = len(next(iter(cols.values())))
+    zero = {"step_shift": np.zeros(n), "time_shortened": np.zeros(n),
+            "time_extended": np.zeros(n), "am_request": np.zeros(n), "cmp_offset": np.zeros(n),
+            "margin": np.zeros(n), "detected": np.zeros(n, bool), "fell": np.zeros(n, bool),
+            "diverged": np.zeros(n, bool)}
+    import xarray as xr
+    return xr.Dataset({k: ("impulse", np.asarray(cols.get(k, v))) for k, v in zero.items()},
+                      coords={"impulse": np.arange(n, dtype=float)}, attrs={"dt_s": 0.005})
+
+
+def test_strategy_categories_are_the_papers_in_its_order():
+    assert results.STRATEGY_CATEGORIES == ("ZMP only", "landing position", "position + timing",
+                                           "+ angular momentum", "fall detected",
+                                           "fell (not detected)")
+    # unpushed (its values set the baseline), then: ZMP only below the thresholds; shift
+    # only; timing only; shift and timing; AM alone; AM with shift and timing; detected
+    # and fell; detected and recovered; fell undetected (with AM); diverged
+    ds = _cells(
+        step_shift=[0.002, 0.0025, 0.01, 0.0, 0.01, 0.0, 0.01, 0.01, 0.0, 0.01, 0.01],
+        time_shortened=[0.0, 0.004, 0.0, 0.05, 0.05, 0.0, 0.05, 0.0, 0.0, 0.0, 0.0],
+        time_extended=[0.01, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        am_request=[0.001, 0.005, 0.0, 0.0, 0.0, 0.02, 0.02, 0.0, 0.0, 0.02, 0.0],
+        detected=[False] * 7 + [True, True, False, False],
+        fell=[False] * 7 + [True, False, True, False],
+        diverged=[False] * 10 + [True])
+    code = results.strategy_used(ds).values
+    np.testing.assert_array_equal(code, [0, 0, 1, 2, 2, 3, 3, 4, 4, 5, -1])
+    th = results.engagement_thresholds(ds)
+    # each threshold is the tolerance above the unpushed cell: shift 1 mm over 2 mm, a tick
+    # (5 ms) over 0 / 10 ms, AM 5 mm over 1 mm
+    assert th["step_shift"] == pytest.approx(0.003)
+    assert th["time_shortened"] == pytest.approx(0.005)
+    assert th["time_extended"] == pytest.approx(0.015)
+    assert th["am_request"] == pytest.approx(0.006)
+    note = results.thresholds_note(ds)
+    assert "unpushed" in note and "landing shift > 3.0 mm" in note
+    assert "5 ms (shortened) / 15 ms (extended)" in note and "AM request > 6.0 mm" in note
+
+
+def test_strategy_map_and_regimes_use_the_categories_and_state_the_thresholds(
+        tmp_path, monkeypatch):
+    ds = synthetic({"impulse": {"start": 0.0, "stop": 90.0, "num": 31},
+                    "phase": {"start": 0.0, "stop": 1.0, "num": 11}})
+    ds["fell"] = ds["fell"] & (ds["impulse"] < 85)  # falls at the top escape the detector
+    ds["detected"] = ds["detected"] & (ds["impulse"] < 85)
+    ds["fell"] = ds["fell"] | (ds["impulse"] >= 85)
+    figs = {}
+    save = plot._save
+    monkeypatch.setattr(plot, "_save", lambda fig, stem, formats=plot.FORMATS:
+                        (figs.__setitem__(stem.name, fig), save(fig, stem, formats))[1])
+    plot.plot_strategy_map(ds, tmp_path / "strategy_map")
+    plot.plot_regimes(ds, tmp_path / "regimes")
+    note = results.thresholds_note(ds, sep="\n")
+    for name in ("strategy_map", "regimes"):
+        leg = figs[name].legends[0]
+        labels = [t.get_text() for t in leg.get_texts()]
+        want = [c for c in results.STRATEGY_CATEGORIES if c in labels]
+        assert labels[:len(want)] == want  # in the paper's order
+        assert {"ZMP only", "landing position", "position + timing", "+ angular momentum",
+                "fall detected", "fell (not detected)"} <= set(labels), (name, labels)
+        title = leg.get_title().get_text()
+        assert "unpushed" in title and "landing shift >" in title and "AM request >" in title
+    assert note in figs["strategy_map"].legends[0].get_title().get_text()
