@@ -149,3 +149,19 @@ def test_capjax_plot_overlays_and_opts_out(independent, mjx_spec, tmp_path, monk
     np.testing.assert_array_equal(saved["lipm_largest"].values, largest.values)
     assert saved["lipm_topped_out"].dtype == bool
     assert plot.LIPM_LABEL in [ln.get_label() for ln in figs["region"].axes[0].get_lines()]
+
+
+def test_boundary_source_bisects_and_says_where_it_topped_out(tmp_path, monkeypatch):
+    """A full-body boundary.nc gets the LIPM's bisection of the same [boundary]."""
+    raw = mjx_raw(boundary={"high": 30.0, "tol": 2.0, "axes": {
+        "direction": {"start": -180.0, "stop": 90.0, "num": 4}}})
+    spec = sweep.load_spec(raw)
+    lip = sweep.lipm_region(spec, "boundary")
+    assert lip.attrs["source"] == "boundary" and lip.attrs["size_max"] == 30.0
+    by_hand = sweep.run_boundary(sweep.lipm_counterpart(spec), progress=False)
+    np.testing.assert_array_equal(lip["lipm_largest"].values, by_hand["max_impulse"].values)
+    np.testing.assert_array_equal(lip["lipm_topped_out"].values,
+                                  by_hand["recovers_at_high"].values)
+    assert lip["lipm_topped_out"].any()  # 30 N s forward is within the LIPM's reach
+    with pytest.raises(sweep.ConfigError, match="source is 'grid' or 'boundary'"):
+        sweep.lipm_region(spec, "bisection")
