@@ -415,17 +415,17 @@ def strategy_used(ds: xr.Dataset, dt: float | None = None, shift_tol: float = SH
     """The paper's strategy each rollout reached, coded as :data:`STRATEGY_CATEGORIES`
     (the highest applies):
 
-    0 ZMP only: none of the below.
-    1 landing position: the landing shifted (``step_shift`` > ``shift_tol`` = 1 mm), no
+    - 0 ZMP only: none of the below.
+    - 1 landing position: the landing shifted (``step_shift`` > ``shift_tol`` = 1 mm), no
       step time changed and no angular momentum was requested.
-    2 position + timing: a step time changed by more than one tick ``dt`` (s; default the
-      sweep's dt; shortened or extended), with or without a shift (the controller changes
-      the timing first and the position after it, Sec. III-C), no angular momentum.
-    3 + angular momentum: the request (``am_request`` > ``cmp_tol`` = 5 mm of CMP offset;
-      :func:`am_measure`), whatever the shift and timing.
-    4 fall detected: the detector fired (whether the robot then fell or, with the fall
+    - 2 position + timing: a step time changed by more than one tick ``dt`` (s; default
+      the sweep's dt; shortened or extended), with or without a shift (the controller
+      changes the timing first and the position after it, Sec. III-C), no angular momentum.
+    - 3 + angular momentum: the request (``am_request`` > ``cmp_tol`` = 5 mm of CMP
+      offset; :func:`am_measure`), whatever the shift and timing.
+    - 4 fall detected: the detector fired (whether the robot then fell or, with the fall
       motion off, recovered).
-    5 fell (not detected): the robot fell and the detector never fired -- a miss, which
+    - 5 fell (not detected): the robot fell and the detector never fired -- a miss, which
       is not one of the controller's strategies.
 
     -1: diverged. Each threshold applies above the largest value among the sweep's
