@@ -4,10 +4,11 @@
   impulse (N s) vs push direction (forward up, left to the left), one curve per strategy
   set or parameter value, one panel per support side / phase.
 * :func:`plot_heatmaps` -- capturability margin (cm) and outcome over push size x onset.
-* :func:`plot_strategy_map` -- which strategy the controller needed (ZMP only / step
-  position / step timing / angular momentum / fall detected) over the same plane.
+* :func:`plot_strategy_map` -- which of the paper's strategies the controller reached
+  (ZMP only / landing position / position + timing / + angular momentum / fall detected,
+  and falls the detector missed) over the same plane, thresholds on the figure.
 * :func:`plot_regimes` -- the strategy quantities along the push size at one onset, with
-  the regime bands and their boundaries.
+  the bands of the same categories and their boundaries.
 * :func:`plot_outcome_polar` -- one push size over direction x onset: the outcome per
   cell on a polar map (e.g. the 500 N JAXON study), one panel per further dimension.
 * :func:`plot_tune` -- a tuning run: loss, objective and worst margin, and the tuned
@@ -41,11 +42,11 @@ __all__ = ["plot_all", "plot_fall_detection", "plot_heatmaps", "plot_outcome_pol
 FORMATS = ("png", "pdf")
 _TIMING_DIMS = ("onset", "phase")
 _PHASE_DIMS = ("support", "phase", "onset", "step")
-STRATEGY_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#9b59b6", "#d62728")
-COMBO_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#2ca089", "#c39bd3", "#8e7cc3",
-                "#b7950b", "#6c3483", "#d62728")
+#: Colours of :data:`capjax.results.STRATEGY_CATEGORIES` (the last: a fall not detected).
+STRATEGY_COLORS = ("#d9d9d9", "#4c9be8", "#f5a623", "#9b59b6", "#d62728", "#6b3e26")
 OUTCOME_COLORS = ("#a6d96a", "#fee08b", "#f46d43", "#7f0000", "#6baed6")
 DIVERGED_COLOR = "#000000"
+LIPM_LABEL = "LIPM model (same parameters)"
 
 plt.rcParams.update({"font.size": 10, "axes.titlesize": 10.5, "axes.labelsize": 10,
                      "legend.fontsize": 9, "xtick.labelsize": 9, "ytick.labelsize": 9,
@@ -204,17 +205,35 @@ def _category_legend(fig, codes, labels=results.OUTCOMES, colors=OUTCOME_COLORS,
     fig.legend(handles=h, loc="outside right center", frameon=False, title=title)
 
 
-def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS):
+def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS,
+                lipm: xr.Dataset | None = None):
     """Polar push-recovery region (largest recoverable impulse vs direction). From a grid
     with direction and push size only, the cells are drawn too (recovered / fell), so
-    recovered pushes above the first fall (a non-monotone outcome) show."""
+    recovered pushes above the first fall (a non-monotone outcome) show.
+
+    ``lipm``: a :func:`capjax.sweep.lipm_region` Dataset of a full-body ``ds`` (the same
+    region dims), drawn dashed as "LIPM model (same parameters)": what the reduced model
+    promises; directions where every LIPM push recovered are marked (at least that)."""
     da = region_data(ds)
+    if lipm is not None:
+        if ds.attrs.get("plant") == "lipm":
+            raise ValueError("plot_region(lipm=...): ds is itself a LIPM result; the LIPM "
+                             "overlay is for full-body (plant 'mjx') results")
+        if set(lipm["lipm_largest"].dims) != set(da.dims):
+            raise ValueError(f"plot_region(lipm=...): lipm_largest has dims "
+                             f"{lipm['lipm_largest'].dims}, the region {da.dims}: pass the "
+                             f"lipm_region of the same spec and source (grid or boundary)")
     from_grid = ds.attrs.get("kind") != "boundary"
     if "direction" not in da.dims:
         raise ValueError("a region plot needs a 'direction' dimension")
     facet = _facet_dim(da, ("direction",))
     curve = _curve_dim(da, ("direction", facet))
     da, note = _fixed_note(da, {"direction", facet, curve})
+    if lipm is not None:
+        ldir = lipm["lipm_largest"].sel(direction=da["direction"].values)
+        lda, _ = _fixed_note(ldir, {"direction", facet, curve})
+        ltop, _ = _fixed_note(lipm["lipm_topped_out"].sel(direction=da["direction"].values),
+                              {"direction", facet, curve})
     facets = [None] if facet is None else list(da[facet].values)
     n = len(facets)
     fig, axs = plt.subplots(1, n, figsize=(4.3 * n, 4.9), subplot_kw={"projection": "polar"},
@@ -234,6 +253,8 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
         set(ds["fell"].dims) == {"direction", size}
     if cells:
         rmax = max(rmax, float(np.max(ds[size].values)))
+    if lipm is not None and np.isfinite(lda.values).any():
+        rmax = max(rmax, float(np.nanmax(lda.values)))
     handles = []
     radii = []
     for ax, fv in zip(axs[0], facets):
@@ -266,6 +287,32 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
                          else _fmt(curve, cv))
             if ax is axs[0][0]:
                 handles.append(h)
+        if lipm is not None:
+            lsub = lda if facet is None else lda.sel({facet: fv})
+            tsub = ltop if facet is None else ltop.sel({facet: fv})
+            for ci, cv in enumerate(curves):
+                line = lsub if curve is None else lsub.sel({curve: cv})
+                top = (tsub if curve is None else tsub.sel({curve: cv})).values[order]
+                r = np.nan_to_num(line.values[order], nan=0.0)
+                radii.append(r)
+                t = th
+                if closed:
+                    t, r = np.append(t, t[0] + 2 * np.pi), np.append(r, r[0])
+                h, = ax.plot(t, r, ls=(0, (4, 2.5)), lw=1.4, zorder=2.4,
+                             color="0.15" if curve is None else colors[ci],
+                             label=LIPM_LABEL)
+                if ax is axs[0][0] and ci == 0:
+                    handles.append(h)
+                if top.any():
+                    # the grid (or the bisection's high) ran out before the LIPM fell
+                    ht = ax.scatter(th[top], r[:len(th)][top], marker="^", s=22, zorder=2.5,
+                                    facecolors="none", edgecolors="0.15" if curve is None
+                                    else colors[ci], lw=0.9,
+                                    label=f"LIPM recovered every push up to {lipm.attrs['size_max']:g} "
+                                          f"{units} (at least)")
+                    if ax is axs[0][0] and not any(x.get_label() == ht.get_label()
+                                                    for x in handles):
+                        handles.append(ht)
         _direction_axes(ax)
         ax.set_rlim(0, rmax * 1.08)
         ax.set_rlabel_position(_rlabel_angle(th, radii, ax.get_yticks()) if cells else -22.5)
@@ -280,9 +327,18 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS)
     if extra:
         sup += f"\n{extra}"
     fig.suptitle(sup, y=1.0)
-    if curve is not None or cells:
+    if curve is not None or cells or lipm is not None:
+        rows = (len(handles) + 2) // 3
         fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 3),
-                   bbox_to_anchor=(0.5, -0.06), frameon=False)
+                   bbox_to_anchor=(0.5, -0.06 - 0.035 * (rows - 1)), frameon=False)
+    if lipm is not None:
+        n_top = int(np.asarray(ltop.values).sum())
+        fig.text(0.5, -0.08 - 0.035 * rows,
+                 f"{LIPM_LABEL}: {lipm.attrs.get('params_note', '')}; same gait and pushes"
+                 + (f"; {n_top} of {ltop.size} LIPM values are the top of its "
+                    f"{'grid' if lipm.attrs.get('source') == 'grid' else 'bisection range'} "
+                    f"({lipm.attrs['size_max']:g} {units}): at least that" if n_top else ""),
+                 ha="center", va="top", fontsize=7.5, wrap=True)
     fig.tight_layout()
     return _save(fig, stem, formats)
 
@@ -439,18 +495,14 @@ def plot_strategy_map(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     def draw(ax, xe, ye, z):
         return ax.pcolormesh(xe, ye, z, cmap=cmap, norm=norm, shading="flat")
 
-    th = results.engagement_thresholds(ds)
-    am = results.am_measure(ds)
-    title = ("strategy needed\n(above the unpushed cells: shift > "
-             f"{1e3 * th['step_shift']:.0f} mm, step time > {1e3 * th['time_shortened']:.0f} ms, "
-             f"{'AM request' if am == 'am_request' else 'CMP offset'} > {1e3 * th[am]:.0f} mm)")
+    title = "strategy reached\n" + results.thresholds_note(ds, sep="\n")
 
     def legend(fig, axs, m):
         _category_legend(fig, cat.values, results.STRATEGY_CATEGORIES, STRATEGY_COLORS,
                          title=title)
 
     return _plane_figure(ds, results.strategy_used, draw, stem,
-                         "Strategy the controller needed", formats, legend)
+                         "Strategy the controller reached (the paper's order)", formats, legend)
 
 
 # ---- 1-D along the push size --------------------------------------------------------------
@@ -474,11 +526,15 @@ def _line_slices(ds, size, max_curves=4):
 
 
 def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
-    """Strategy quantities vs push size with the regime bands (ZMP only / position /
-    timing / angular momentum / fall detected) of the first curve."""
+    """Strategy quantities vs push size with the regime bands of the first curve: the
+    paper's categories (:func:`capjax.results.strategy_used`: ZMP only / landing position
+    / position + timing / + angular momentum / fall detected / fell, not detected)."""
     size = results.size_dim(ds)
     if size is None:
         raise ValueError("a regime plot needs an impulse or magnitude dimension")
+    # categories from the whole sweep (its unpushed cells set the thresholds), as on the
+    # strategy map, then sliced like the curves
+    ds = ds.assign(_strategy_code=results.strategy_used(ds))
     sub, curve, curves, note = _line_slices(ds, size)
     x = np.asarray(sub[size].values, float)
     o = np.argsort(x)
@@ -500,7 +556,7 @@ def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
             axs[2].plot(x, g("am_request", 100), ls, color="C5", label="AM request" + lab)
         axs[3].plot(x, g("margin", 100), ls, color="C3", label="margin" + lab)
         if ci == 0:
-            cat = results.strategy_combination(line).values
+            cat = line["_strategy_code"].values
             _bands(axs, x, cat)
             band_codes = sorted(set(cat.tolist()) - {-1})
     axs[0].set_ylabel("step shift (cm)")
@@ -516,11 +572,12 @@ def plot_regimes(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     for ax in axs:
         ax.grid(alpha=0.3)
         ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
-    h = [Patch(color=COMBO_COLORS[i], alpha=0.45, label=results.COMBINATIONS[i])
+    h = [Patch(color=STRATEGY_COLORS[i], alpha=0.45, label=results.STRATEGY_CATEGORIES[i])
          for i in band_codes]
     fig.legend(handles=h, loc="lower center", ncol=min(len(h), 3),
-               bbox_to_anchor=(0.5, -0.06 - 0.025 * ((len(h) - 1) // 3)), frameon=False,
-               title="strategies engaged" + (f" ({_fmt(curve, curves[0])})" if curve else ""))
+               bbox_to_anchor=(0.5, -0.08 - 0.025 * ((len(h) - 1) // 3)), frameon=False,
+               title="strategy reached" + (f" ({_fmt(curve, curves[0])})" if curve else "")
+               + "\n" + results.thresholds_note(ds))
     fig.suptitle("Strategies engaged vs push size" + (f"\n{note}" if note else ""))
     fig.tight_layout()
     return _save(fig, stem, formats)
@@ -545,7 +602,7 @@ def _bands(axs, x, cat):
     for ax in axs:
         for a, b, c in runs:
             if c >= 0:
-                ax.axvspan(a, b, color=COMBO_COLORS[c], alpha=0.45, lw=0)
+                ax.axvspan(a, b, color=STRATEGY_COLORS[c], alpha=0.45, lw=0)
         for a, b, c in runs[1:]:
             ax.axvline(a, color="k", lw=0.6, alpha=0.6)
     span = (x[-1] - x[0]) if len(x) > 1 else 1.0
@@ -609,18 +666,22 @@ def plot_fall_detection(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
 # ---- everything ---------------------------------------------------------------------------
 
 def plot_all(ds: xr.Dataset | None, out_dir, boundary: xr.Dataset | None = None,
-             formats=FORMATS) -> list[Path]:
+             formats=FORMATS, lipm: xr.Dataset | None = None) -> list[Path]:
     """Every figure the data supports, into ``out_dir``; returns the written paths.
     ``region`` comes from ``boundary`` if given, else from the grid (needs direction and
-    a push-size dimension)."""
+    a push-size dimension). ``lipm``: the :func:`capjax.sweep.lipm_region` of a full-body
+    study, drawn over the region (its ``source`` must be the region's: "boundary" or
+    "grid"; ``capjax sweep``/``capjax plot`` compute it for full-body results)."""
     out_dir = Path(out_dir)
     paths: list[Path] = []
     title = None
     if boundary is not None and "direction" in boundary.dims:
-        paths += plot_region(boundary, out_dir / "region", formats=formats)
+        paths += plot_region(boundary, out_dir / "region", formats=formats,
+                             lipm=_lipm_for(lipm, "boundary"))
     elif ds is not None and "direction" in ds.dims and results.size_dim(ds) and \
             ds.sizes["direction"] > 2:
-        paths += plot_region(ds, out_dir / "region", title=title, formats=formats)
+        paths += plot_region(ds, out_dir / "region", title=title, formats=formats,
+                             lipm=_lipm_for(lipm, "grid"))
     if ds is None:
         return paths
     size = results.size_dim(ds)
@@ -634,6 +695,14 @@ def plot_all(ds: xr.Dataset | None, out_dir, boundary: xr.Dataset | None = None,
     paths += plot_regimes(ds, out_dir / "regimes", formats)
     paths += plot_fall_detection(ds, out_dir / "fall_detection", formats)
     return paths
+
+
+def _lipm_for(lipm, source):
+    if lipm is not None and lipm.attrs.get("source") != source:
+        raise ValueError(f"plot_all(lipm=...): the region comes from the {source}, the LIPM "
+                         f"overlay from the {lipm.attrs.get('source')!r}: compute it with "
+                         f"lipm_region(spec, source={source!r})")
+    return lipm
 
 
 def plot_tune(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
