@@ -117,7 +117,7 @@ def test_plot_refuses_a_boundary_of_another_study(finished, tmp_path, capsys, mo
     capsys.readouterr()
     from capjax import plot
     drawn = []  # (the figures themselves are test_plot's and test_cli's)
-    monkeypatch.setattr(plot, "plot_all", lambda ds, out, boundary=None: drawn.append(
+    monkeypatch.setattr(plot, "plot_all", lambda ds, out, boundary=None, **kw: drawn.append(
         boundary) or [out / "region.png"])
     argv = ["plot", str(finished / "results.nc"), "--out", str(tmp_path / "figs")]
     assert cli.main(argv + ["--boundary", str(other / "boundary.nc")]) == 2
