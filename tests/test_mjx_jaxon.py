@@ -28,15 +28,13 @@ def jaxon(run_mjx_cases):
 
 
 def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):
-    """Unpushed, on the spot and with 0.2 m steps (>= 2 m); slip < 1 cm, no step modified
-    (beyond the swing reach's ~1 cm),
+    """Unpushed, on the spot and with 0.2 m steps (>= 2 m); slip < 1 cm, no step modified,
     and the measured ZMP follows the generated one in single support to < 3 cm RMS (JAXON's
     stabiliser with ankle damping: 1.0 / 1.3 cm measured; 3.2-4.8 cm without it)."""
     r = {k: v[:2] for k, v in jaxon.items()}
     assert not r["fell"].any() and not r["detected"].any() and not r["diverged"].any()
     assert (r["n_steps"] >= 10).all() and (r["slip"] < 0.01).all() and (r["zmp_error"] < 0.03).all()
-    # (the swing reach may leave a 0.2 m step ~1 cm short of its plan: controller.py)
-    assert (r["step_shift"] < 0.015).all() and (r["time_shortened"] < 1e-3).all()
+    assert (r["step_shift"] < 1e-3).all() and (r["time_shortened"] < 1e-3).all()
     assert abs(r["forward_distance"][0]) < 0.05 and r["forward_distance"][1] >= 2.0
 
 

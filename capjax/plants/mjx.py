@@ -36,8 +36,9 @@ measured dL/dt follows them with gain 0.95 and correlation 0.95, JAXON's 0.92 / 
 Contacts. The swing foot reaches the floor at the planned touchdown at ``land_speed``
 (its horizontal motion over ``swing_xy_lead`` before), no faster than
 ``swing_max_speed``; with ``swing_reach_speed`` set (CHIDORI) the controller keeps each
-landing within the swing foot's reach in the time left (a 2 m/s swing to an unreachable landing unloaded the stance foot, which
-hopped and slid up to 20 cm), and a foot that has not touched by then keeps descending in double support until it does. Touchdown is measured per step
+landing within the swing foot's reach in the time left (a 2 m/s swing to an unreachable
+landing unloaded the stance foot, which hopped and slid up to 20 cm), and a foot that has
+not touched by then keeps descending in double support until it does. Touchdown is measured per step
 (first contact of the swing sole after it rose 5 mm) against the plan (``touchdown_error``).
 
 A fall (``Record.fell``) is a non-foot geom touching the floor, the COG below
@@ -103,15 +104,16 @@ class MjxConfig:
     horizontal speed (m/s). swing_reach_speed: m/s, 0 off; None: the robot's ``[loop]``
     value (CHIDORI 1.0, auto_stabilizer's bound; default 0): the controller keeps every
     landing within what a minimum-jerk swing at that peak speed reaches in the time left
-    (:data:`capjax.controller.SWING_PEAK_RATIO`). On JAXON it is off: with 1 m/s (or
-    1.9 m/s) its 500 N pushes of tests/test_mjx_jaxon.py fell (a 127 kg robot needs its
-    long steps; retuning it is open, issue 18).
-    ik_com_weight / ik_sole_weight: IK weights of the COM and sole tasks (the IK's
-    defaults 1e-2 / 1; ik_com_weight None: the robot's ``[loop]`` value, default 1e-2).
-    On CHIDORI, with the momentum task engaged at ``am_weight_on``, a COM weight of 1e-2
+    (:data:`capjax.controller.SWING_PEAK_RATIO`). On JAXON it is off: with 1 m/s both
+    500 N tests of tests/test_mjx_jaxon.py failed (a 127 kg robot needs its long steps;
+    retuning it is open, issue 18).
+    ik_com_weight: IK weight of the COM task (None: the robot's ``[loop]`` value, default
+    the IK's 1e-2). On CHIDORI, with the momentum task engaged at ``am_weight_on``, 1e-2
     let the IK give up 2.5 cm of COM height for momentum and the robot hopped off its
-    stance foot; its 1e-1 (with the swing reach) made slip below 1 cm 92 % (was 85 %) of the
-    default study's recovered pushes and cut its false alarms from 3.3 % to 1.1 %). am_weight_on / am_weight_off: IK weight of the
+    stance foot; its 1e-1 (with the swing reach) made slip below 1 cm 92 % (87 % with the
+    reach alone) of the default study's recovered pushes and cut its false alarms from
+    3.3 % to 1.1 %.
+    am_weight_on / am_weight_off: IK weight of the
     angular-momentum task when balancing torque is asked for / not; blended in over
     ``am_blend_in`` s and out over ``am_blend_out`` s with a minimum-jerk profile, while
     the root-orientation weight goes from its default (1e-2) to ``am_root_weight``, so
@@ -177,7 +179,6 @@ class MjxConfig:
     swing_max_speed: float = 1.0
     swing_reach_speed: float | None = None
     ik_com_weight: float | None = None
-    ik_sole_weight: float = 1.0
     am_weight_on: float = 1e-1
     am_weight_off: float = 1e-7
     am_root_weight: float = 1e-5
@@ -249,7 +250,7 @@ class MjxConfig:
                               f"{list(LINSOLVES)}")
         for k in ("force_diff_time", "ankle_damping_time", "am_filter", "swing_max_speed",
                   "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time", "com_follow",
-                  "zmp_filter", "settle_distance", "ik_sole_weight"):
+                  "zmp_filter", "settle_distance"):
             v = getattr(self, k)
             if not (np.isfinite(v) and v > 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be finite and > 0")
@@ -576,12 +577,12 @@ class MjxPlant:
                 rate_f = ls.torso_rate_f + (dt / config.am_filter) * (e.torso_rate - ls.torso_rate_f)
                 # (the swing foot's reference, which moves at a bounded speed: the landing
                 # is kept where it can get to in time)
-                reach = config.swing_reach_speed > 0.0
-                obs = ctl.Observation(
-                    com=e.com[:2], com_vel=e.com_vel[:2], theta=e.torso_tilt, theta_dot=rate_f,
-                    swing_foot=ls.swing.pos[:2] if reach else None,
-                    swing_speed=jnp.asarray(config.swing_reach_speed, dtype) if reach else None,
-                    swing_lead=jnp.asarray(config.swing_xy_lead, dtype) if reach else None)
+                reach = {} if config.swing_reach_speed <= 0.0 else dict(
+                    swing_foot=ls.swing.pos[:2],
+                    swing_speed=jnp.asarray(config.swing_reach_speed, dtype),
+                    swing_lead=jnp.asarray(config.swing_xy_lead, dtype))
+                obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=e.torso_tilt,
+                                      theta_dot=rate_f, **reach)
                 gs1, cmd = ctl.controller_step(params, gait, gs, obs, dt)
                 # COG reference: the LIPM (Eq. 1, 20) driven by the commanded CMP, pulled
                 # towards the measured COG with time constant ``com_follow`` so that pushes
@@ -679,7 +680,7 @@ class MjxPlant:
                 level = jnp.clip(ls.am_level + rate, 0.0, 1.0)
                 s = swing_lib.minjerk_blend(level)
                 w_am = config.am_weight_off + (config.am_weight_on - config.am_weight_off) * s
-                w0 = ik_lib.default_weights(sole=config.ik_sole_weight, com=config.ik_com_weight)
+                w0 = ik_lib.default_weights(com=config.ik_com_weight)
                 w_root = w0.root + (config.am_root_weight - w0.root) * s
                 l_ik = l_ref + config.am_lead * jnp.concatenate([ls.tau_cmd_f, jnp.zeros(1, dtype)])
                 targets = ik_lib.IKTargets(sole_pos=sole_targets, sole_rot=sole_rot,
