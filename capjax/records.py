@@ -74,12 +74,19 @@ MJX_RECORD_FIELDS: dict[str, tuple[str, str]] = {
     "fall_posture_error": ("rad", "largest |joint - fall posture| at the end"),
     "ang_mom_max": ("N m s", "largest horizontal measured centroidal angular momentum"),
     "am_gain": ("", "least-squares gain of measured dL/dt on the commanded torque M g dcmp "
-                    "(ticks of AM use; NaN: too few)"),
-    "am_corr": ("", "correlation of measured dL/dt with the commanded torque (ticks of AM use)"),
+                    "(ticks and axes where balancing torque is requested; NaN: too few)"),
+    "am_corr": ("", "correlation of measured dL/dt with the commanded torque (ticks and axes "
+                    "where balancing torque is requested)"),
     "touchdown_error": ("s", "largest-magnitude error of a measured touchdown against the "
                              "planned one (> 0: late)"),
     "liftoff_delay": ("s", "largest delay from the planned lift-off to the unloading of the "
                            "old support sole"),
+    "touchdown_error_step1": ("s", "touchdown error (measured - planned, > 0: late) of the "
+                                   "first step after the push onset (the step in progress at "
+                                   "the onset; NaN: no touchdown measured)"),
+    "touchdown_error_step2": ("s", "touchdown error of the second step after the push onset"),
+    "slip_step1": ("m", "slip of the support sole during the first step after the push onset"),
+    "slip_step2": ("m", "slip of the support sole during the second step after the push onset"),
     "cp_outside": ("m", "measured capture point's distance outside the box around both soles "
                         "at the last tick before a fall or the end (0: inside)"),
     "unsettled": ("", "ended upright but with cp_outside above settle_distance: still falling "

@@ -451,7 +451,7 @@ class _Spec:
 # (tables for its nested dataclasses, e.g. [controller.stride_limits]); [loop] keys are the
 # full-body loop settings that depend on the robot's servos and inertia.
 LOOP_KEYS = ("zmp_feedback", "zmp_feedback_limit", "force_diff_gain", "ankle_damping_gain",
-             "swing_reach_speed", "ik_com_weight")
+             "swing_reach_speed", "ik_com_weight", "am_blend_out")
 
 
 def _tuning_tables(spec: "_Spec", spec_path: Path) -> tuple[dict, dict]:

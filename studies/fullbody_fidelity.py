@@ -100,6 +100,16 @@ def fidelity_report(ds, label):
     te = np.abs(ds["touchdown_error"].values[ok])
     print(f"  within +-10 ms: {np.mean(te <= 0.010) * 100:.0f} %, within +-20 ms: "
           f"{np.mean(te <= 0.020) * 100:.0f} %")
+    for k in (1, 2):
+        name = f"touchdown_error_step{k}"
+        if name in ds:  # (results.nc written before 2026-12-19 lacks the per-step records)
+            tk = ds[name].values[ok]
+            _stats(f"touchdown error, step {k} after the push", tk, "s")
+            tk = np.abs(tk[np.isfinite(tk)])
+            print(f"  within +-20 ms: {np.mean(tk <= 0.020) * 100:.0f} %")
+            sk = ds[f"slip_step{k}"].values[ok]
+            print(f"  support-sole slip during step {k}: below 1 cm {np.mean(sk < 0.01) * 100:.0f} %"
+                  f", max {np.max(sk, initial=0.0):.3g} m")
     _stats("lift-off delay (unloading after planned T_d)", ds["liftoff_delay"].values[ok], "s")
     sl = ds["slip"].values[ok]
     _stats("support-sole slip", sl, "m")

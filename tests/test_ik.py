@@ -447,3 +447,22 @@ def test_jacfwd_option_matches_analytic():
     assert float(info.com_err) < 2e-3 and float(jnp.max(info.sole_pos_err)) < 1e-3
     q_an, _ = _run(mx, c, q0, tg, w, robot.theta_lim, 3)
     np.testing.assert_allclose(np.asarray(q_fwd), np.asarray(q_an), atol=1e-3)
+
+
+def test_without_momentum_task_the_same_as_zero_weight():
+    """``momentum=False`` (what ``MjxConfig.momentum_task = False`` measures the task's cost
+    with) skips ``A_G`` and is the same LM step as the momentum rows at weight 0, while a
+    momentum target at the task's working weight moves the posture elsewhere."""
+    robot, mx, c = _setup("chidori")
+    q0 = jnp.asarray(robot.qpos0)
+    tg = _targets(robot, mx, q0)
+    tg = _commit(tg.replace(com=tg.com + jnp.array([0.03, 0.02, 0.12]),
+                            ang_mom=jnp.array([0.0, 3.0, 0.0])))
+    lim = jnp.asarray(robot.theta_lim)
+    step = jax.jit(functools.partial(ik_step, n_iter=N_ITER, report=False),
+                   static_argnames="momentum")
+    q_off, _ = step(mx, c, q0, tg, _commit(default_weights(1e-1)), theta_lim=lim, momentum=False)
+    q_zero, _ = step(mx, c, q0, tg, _commit(default_weights(0.0)), theta_lim=lim)
+    q_on, _ = step(mx, c, q0, tg, _commit(default_weights(1e-1)), theta_lim=lim)
+    np.testing.assert_allclose(np.asarray(q_off), np.asarray(q_zero), atol=1e-12)
+    assert np.max(np.abs(np.asarray(q_on) - np.asarray(q_off))) > 1e-3

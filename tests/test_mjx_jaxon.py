@@ -69,6 +69,13 @@ def test_jaxon_500n_backward_survived_with_am_and_fewer_without(jaxon_backward):
     assert on.sum() >= off.sum()
     assert (r["cmp_offset"][:8][on] > 0.01).all() and (r["cmp_offset"][8:] == 0.0).all()
     assert (r["am_request"][:8][on] > 0.01).all() and (r["am_request"][8:] == 0.0).all()
+    # The momentum is realised in the closed loop (issue 18's tracking measure, looser):
+    # measured contact torque about the COG against the commanded M g dcmp, on the ticks
+    # and axes where balancing torque is requested. Measured on the 2-core CPU at phases
+    # 0.1-0.7 of studies/jaxon_500n_phases.toml: gain 0.74-0.90, correlation 0.81-0.96.
+    g, c = r["am_gain"][:8][on], r["am_corr"][:8][on]
+    print("AM gain:", g.round(2), "correlation:", c.round(2))
+    assert ((g > 0.6) & (g < 1.4)).all() and (c > 0.7).all()
 
 
 def test_jaxon_500n_forward_recovered_by_a_modified_step_and_am_realised(jaxon):

@@ -71,3 +71,20 @@ def test_large_push_detected_before_touch_and_ends_in_fall_posture(records):
     assert r["detected"]
     assert np.isnan(r["t_touch"]) or r["t_detect"] < r["t_touch"]
     assert r["fall_posture_error"] < 0.3
+
+
+def test_per_step_touchdown_and_slip_after_the_push(records):
+    """The per-step records of the step in progress at the push onset and the next: on the
+    spot, the first touchdown after the onset on time; after a modified step (case 3) within
+    20 ms, and neither support sole slipping a centimetre (issue 18's targets)."""
+    for i in (0, 3):
+        r = {k: v[i] for k, v in records.items()}
+        assert np.isfinite(r["touchdown_error_step1"]) and np.isfinite(r["touchdown_error_step2"])
+        bound = 0.0105 if i == 0 else 0.0205
+        assert abs(r["touchdown_error_step1"]) <= bound
+        assert abs(r["touchdown_error_step2"]) <= bound
+        assert r["slip_step1"] < 0.01 and r["slip_step2"] < 0.01
+        # (per-step values are parts of the rollout's own)
+        assert max(r["slip_step1"], r["slip_step2"]) <= r["slip"] + 1e-7
+        assert max(abs(r["touchdown_error_step1"]), abs(r["touchdown_error_step2"])) \
+            <= abs(r["touchdown_error"]) + 1e-7

@@ -12,7 +12,7 @@ from capjax.errors import ConfigError
 
 #: largest recoverable impulse (N s) of the full-body default study (``capjax sweep``,
 #: 2 N s grid, mid right single support) by direction (deg)
-DEFAULT_LARGEST = {0.0: 22.0, 180.0: 22.0, 90.0: 26.0, -90.0: 14.0}
+DEFAULT_LARGEST = {0.0: 24.0, 180.0: 18.0, 90.0: 26.0, -90.0: 14.0}
 
 
 def _traj(n=3):

@@ -89,7 +89,8 @@ SANE_QVEL = 1.0e3
 FALL_POSTURE_TOL = 0.1
 
 ROBOT_LOOP_DEFAULTS = dict(zmp_feedback=1.0, zmp_feedback_limit=0.08, force_diff_gain=0.0,
-                           ankle_damping_gain=0.0, swing_reach_speed=0.0, ik_com_weight=1e-2)
+                           ankle_damping_gain=0.0, swing_reach_speed=0.0, ik_com_weight=1e-2,
+                           am_blend_out=1.0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,7 +116,8 @@ class MjxConfig:
     3.3 % to 1.1 %.
     am_weight_on / am_weight_off: IK weight of the
     angular-momentum task when balancing torque is asked for / not; blended in over
-    ``am_blend_in`` s and out over ``am_blend_out`` s with a minimum-jerk profile, while
+    ``am_blend_in`` s and out over ``am_blend_out`` s (None: the robot's ``[loop]`` value,
+    else 1 s) with a minimum-jerk profile, while
     the root-orientation weight goes from its default (1e-2) to ``am_root_weight``, so
     the posture task yields to the momentum task (the root tilt stays within
     ``theta_lim`` by the IK's limit). am_filter: time constant (s) of the low-pass on the
@@ -166,6 +168,10 @@ class MjxConfig:
     ik_linsolve: how the IK solves its LM steps (``ik_step``'s ``linsolve``): ``"lapack"``
     (default) or ``"unrolled"`` (an elementwise Cholesky that XLA fuses; a speed setting,
     the same steps to rounding).
+    momentum_task: False drops the realisation of angular momentum altogether (no
+    centroidal momentum measured, no momentum rows in the IK, the COG reference driven by
+    the ZMP alone): a speed-measurement setting, for what the momentum task costs
+    (``studies/bench_am_cost.py``), not a strategy switch (``strategies`` is that).
     """
 
     duration: float = 4.0
@@ -183,7 +189,7 @@ class MjxConfig:
     am_weight_off: float = 1e-7
     am_root_weight: float = 1e-5
     am_blend_in: float = 0.1
-    am_blend_out: float = 1.0
+    am_blend_out: float | None = None
     am_filter: float = 0.02
     am_follow: float = 0.1
     am_request_min: float = 0.005
@@ -206,6 +212,7 @@ class MjxConfig:
     scan_unroll: int = 1
     ik_linsolve: str = "lapack"
     record_trajectory: bool = False
+    momentum_task: bool = True
 
     def __post_init__(self):
         import warnings
@@ -252,6 +259,8 @@ class MjxConfig:
                   "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time", "com_follow",
                   "zmp_filter", "settle_distance"):
             v = getattr(self, k)
+            if v is None and k in ROBOT_LOOP_DEFAULTS:
+                continue
             if not (np.isfinite(v) and v > 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be finite and > 0")
         for k in ("force_diff_limit", "ankle_damping_limit", "am_lead", "land_speed",
@@ -264,6 +273,8 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.fall_tilt = {self.fall_tilt} must be in (0, pi] rad")
         for k in ROBOT_LOOP_DEFAULTS:
             v = getattr(self, k)
+            if k == "am_blend_out":
+                continue  # (> 0, checked above)
             if v is not None and not (np.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
 
@@ -331,14 +342,19 @@ class MjxRecord(Record):
     correlation of the measured contact torque about the COG (dL/dt less the push's torque)
     against the commanded one (Eq. 34, M g dcmp),
     both low-passed alike (``am_filter``), pooled over the x and y axes and over the ticks
-    where the momentum task is engaged (its blend above one half), the command is above
-    M g x 1 cm and no sole's contact changed in the last
-    ``IMPACT_WINDOW`` s (NaN if there are fewer than 25 such ticks).
+    where the momentum task is engaged (its blend above one half), balancing torque is
+    requested about that axis (Eq. 33's request above ``am_request_min``: not the
+    limiter's return to the reference posture), the command is above M g x 1 cm and no
+    sole's contact changed in the last ``IMPACT_WINDOW`` s (NaN if there are fewer than 25
+    such ticks).
     Contact timing: touchdown_error, the signed largest (by magnitude) difference between
     the swing sole's first measured contact (normal force above 5 % of the weight, after
     it had risen 5 mm off the floor) and the planned touchdown T_s of its step (s; > 0 late);
     liftoff_delay, the largest time from the planned lift-off T_d until the old support
-    sole carried no load (s).
+    sole carried no load (s). Per step after the push onset (the step in progress at the
+    onset is the first, as ``shift_step1``): touchdown_error_step1 / _step2, that step's
+    touchdown error (s, NaN: no touchdown measured), and slip_step1 / _step2, the slip of
+    its support sole while it supported (m).
     End state: cp_outside, how far the measured capture point lies outside the
     axis-aligned box around both soles at the last tick before a fall or the end (m, 0
     inside); unsettled, the rollout ended upright with cp_outside above
@@ -358,6 +374,10 @@ class MjxRecord(Record):
     am_corr: jax.Array
     touchdown_error: jax.Array
     liftoff_delay: jax.Array
+    touchdown_error_step1: jax.Array
+    touchdown_error_step2: jax.Array
+    slip_step1: jax.Array
+    slip_step2: jax.Array
     cp_outside: jax.Array
     unsettled: jax.Array
     fall_motion_completed: jax.Array
@@ -535,7 +555,9 @@ class MjxPlant:
             rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
                              zmp_error=zero, slip=zero, forward_distance=zero,
                              fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
-                             touchdown_error=zero, liftoff_delay=zero, cp_outside=zero,
+                             touchdown_error=zero, liftoff_delay=zero,
+                             touchdown_error_step1=nan, touchdown_error_step2=nan,
+                             slip_step1=zero, slip_step2=zero, cp_outside=zero,
                              unsettled=jnp.asarray(False),
                              fall_motion_completed=jnp.asarray(False))
             pts0 = est_lib.estimate(mx, d0, ec, layout, w).sole_points
@@ -562,7 +584,8 @@ class MjxPlant:
                 time = d.time
                 e = est_lib.estimate(mx, d, ec, layout, w)
                 # Measured centroidal angular momentum (about the COM, world, N m s).
-                l_meas = ik_lib.centroidal_momentum(mx, d, ikc)
+                l_meas = (ik_lib.centroidal_momentum(mx, d, ikc) if config.momentum_task
+                          else jnp.zeros(3, dtype))
                 # Feet in contact are where the robot measures them (the swing foot's
                 # landing replaces the plan once it touches down).
                 sup = gs.support
@@ -603,6 +626,8 @@ class MjxPlant:
                 s_prev = swing_lib.minjerk_blend(ls.am_level)
                 quiet = time - ls.t_contact_change > IMPACT_WINDOW
                 tau_real = jnp.where(quiet, ls.tau_meas_f, ls.tau_cmd_f)
+                if not config.momentum_task:
+                    tau_real = jnp.zeros_like(tau_real)
                 dcmp_real = s_prev * jnp.clip(
                     jnp.stack([tau_real[1], -tau_real[0]]) / (params.mass * lipm.GRAVITY),
                     -params.cmp_limit, params.cmp_limit)
@@ -690,7 +715,8 @@ class MjxPlant:
                 q_new, info = ik_lib.ik_step(mx, ikc, ls.q_ik, targets, weights,
                                              config.ik_iterations, params.theta_lim,
                                              linsolve=config.ik_linsolve,
-                                             report=config.record_trajectory)
+                                             report=config.record_trajectory,
+                                             momentum=config.momentum_task)
                 ctrl_walk = q_new[ctrl_qadr]
                 # Fall motion: minimum-jerk to the fall posture over fall_motion_time.
                 entering = gs1.fall_mode & ~gs.fall_mode
@@ -742,8 +768,12 @@ class MjxPlant:
                 # contact changes (touchdown impacts are not the momentum control's torque).
                 changed = jnp.any(e.contact != ls.contact_prev)
                 t_change = jnp.where(changed, time, ls.t_contact_change)
-                use = ((jnp.abs(tau_cmd_f) > am_track_min) & live & ~gs.fall_mode & (s > 0.5)
-                       & (time - t_change > IMPACT_WINDOW))
+                # Per axis, only where balance torque is requested on that axis (Eq. 33): the
+                # limiter's return law on the other axis is posture regulation, not the
+                # momentum strategy (tau_y comes from the x request, tau_x from the y one).
+                requested = jnp.abs(cmd.dcmp_request[::-1]) > config.am_request_min
+                use = ((jnp.abs(tau_cmd_f) > am_track_min) & requested & live & ~gs.fall_mode
+                       & (s > 0.5) & (time - t_change > IMPACT_WINDOW))
                 c_, m_ = jnp.where(use, tau_cmd_f, 0.0), jnp.where(use, tau_meas_f, 0.0)
                 am_sums = ls.am_sums + jnp.stack([c_ @ c_, c_ @ m_, m_ @ m_, jnp.sum(c_),
                                                   jnp.sum(m_), jnp.sum(use.astype(dtype))])
@@ -762,11 +792,22 @@ class MjxPlant:
                 def upd(old, new):
                     return jnp.where(live, new, old)
 
+                base = update_record_fields(rec, cmd, live=live, fell_now=fell_now,
+                                            diverged_now=diverged_now, time=time,
+                                            theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps,
+                                            step_index=gs.steps, onset=push.onset)
+                # (steps counted from the push as the shift_step records: k = 0 the first)
+                k_push = gs.steps - base["push_step"]
+                after = time >= push.onset
+
+                def td_step(old, j):
+                    return jnp.where(after & (k_push == j) & td_now & jnp.isnan(old), td_err, old)
+
+                def slip_step(old, j):
+                    return upd(old, jnp.where(after & (k_push == j), jnp.maximum(old, slip_now), old))
+
                 rec1 = MjxRecord(
-                    **update_record_fields(rec, cmd, live=live, fell_now=fell_now,
-                                           diverged_now=diverged_now, time=time,
-                                           theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps,
-                                           step_index=gs.steps, onset=push.onset),
+                    **base,
                     t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
                     detect_to_touch=rec.detect_to_touch,
                     zmp_error=rec.zmp_error,
@@ -780,6 +821,10 @@ class MjxPlant:
                                               td_err, rec.touchdown_error),
                     liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
                                             rec.liftoff_delay),
+                    touchdown_error_step1=td_step(rec.touchdown_error_step1, 0),
+                    touchdown_error_step2=td_step(rec.touchdown_error_step2, 1),
+                    slip_step1=slip_step(rec.slip_step1, 0),
+                    slip_step2=slip_step(rec.slip_step2, 1),
                     cp_outside=upd(rec.cp_outside, cp_outside_soles(e.cp, e.sole_pos[:, :2],
                                                                     params.sole)),
                     unsettled=rec.unsettled,
@@ -806,7 +851,7 @@ class MjxPlant:
                                target=cmd.target, nominal=cmd.nominal, push_force=f_xy,
                                sole_pos=e.sole_pos, sole_force=e.sole_force, support=gs.support,
                                in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
-                               margin=cmd.margin, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
+                               margin=cmd.margin, dcmp_request=cmd.dcmp_request, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
                                root_tilt=e.root_tilt, ik_com_err=info.com_err, ik_sole_err=info.sole_pos_err,
                                t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz, ankle_phi=phi,
                                ang_mom=l_meas, tau_cmd=tau, tau_cmd_f=tau_cmd_f, tau_meas_f=tau_meas_f,

@@ -82,7 +82,11 @@ __all__ = [
 ]
 
 _LAMBDA0 = 1e-6          # Sugihara's constant damping term
-_ROWS_TASK = 21          # 2 x 6 sole + 3 COM + 3 root + 3 momentum (posture rows: nv)
+# The task rows of the stacked residual, in _residual's order (posture rows follow: nv).
+ROW_LEFT_POS, ROW_LEFT_ROT = slice(0, 3), slice(3, 6)
+ROW_RIGHT_POS, ROW_RIGHT_ROT = slice(6, 9), slice(9, 12)
+ROW_COM, ROW_ROOT, ROW_MOMENTUM = slice(12, 15), slice(15, 18), slice(18, 21)
+_ROWS_TASK = 21
 
 
 # --------------------------------------------------------------------------------------
@@ -269,10 +273,12 @@ def centroidal_momentum(mx: Any, d: Any, c: IKConstants) -> jax.Array:
 
 
 def _residual(mx: Any, d: Any, q: jax.Array, q_tick: jax.Array, tg: IKTargets,
-              root_rot_t: jax.Array, c: IKConstants) -> tuple[jax.Array, jax.Array]:
+              root_rot_t: jax.Array, c: IKConstants,
+              momentum: bool = True) -> tuple[jax.Array, jax.Array]:
     """Stacked ``target - current`` residual (21 + nv,) at kinematics ``d`` of ``q``.
 
-    Also returns ``A_G(q)`` (3, nv); the momentum rows are in N m s (unscaled).
+    Also returns ``A_G(q)`` (3, nv); the momentum rows are in N m s (unscaled). Without
+    ``momentum`` (static) ``A_G`` is not computed: zeros, and the momentum rows are 0.
     """
     ps = d.site_xpos[c.sole_site]                                  # (2, 3)
     Rs = d.site_xmat[c.sole_site].reshape(2, 3, 3)
@@ -280,8 +286,12 @@ def _residual(mx: Any, d: Any, q: jax.Array, q_tick: jax.Array, tg: IKTargets,
     e_rot = jax.vmap(lambda Rt, R: K.rot_log(Rt @ R.T))(tg.sole_rot, Rs)
     e_com = tg.com - d.subtree_com[c.root_body]
     e_root = K.rot_log(root_rot_t @ d.xmat[c.root_body].reshape(3, 3).T)
-    A = _momentum_matrix(mx, d, c)
-    e_mom = tg.ang_mom - A @ K.difference(q_tick, q) / tg.dt
+    if momentum:
+        A = _momentum_matrix(mx, d, c)
+        e_mom = tg.ang_mom - A @ K.difference(q_tick, q) / tg.dt
+    else:
+        A = jnp.zeros((3, mx.nv), q.dtype)
+        e_mom = jnp.zeros(3, q.dtype)
     e_post = c.posture_mask.astype(q.dtype) * K.difference(q, tg.q_ref.astype(q.dtype))
     e = jnp.concatenate([e_pos[0], e_rot[0], e_pos[1], e_rot[1], e_com, e_root, e_mom,
                          e_post])
@@ -382,7 +392,7 @@ LINSOLVES = tuple(_LINSOLVES)
 def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets,
             weights: IKWeights, n_iter: int, theta_lim: Any, *,
             jacobian: str = "analytic", linsolve: str = "lapack", report: bool = True,
-            data: Any = None) -> tuple[jax.Array, IKInfo | None]:
+            data: Any = None, momentum: bool = True) -> tuple[jax.Array, IKInfo | None]:
     """One control tick of LM whole-body IK: ``n_iter`` iterations from ``q``.
 
     Args:
@@ -400,6 +410,9 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
             kinematics pass of ``n_iter + 1``) and returns ``info = None``; the posture is
             the same.
         data: optional MJX Data template (``mjx.make_data(mx)``).
+        momentum: static; False drops the centroidal-momentum task altogether (``A_G`` is
+            not computed, its rows are zero, ``weights.ang_mom`` is ignored): what the
+            momentum task costs, measured by ``studies/bench_am_cost.py``.
 
     Returns:
         ``(q_new, info)``: the posture after limits and :class:`IKInfo` at ``q_new``
@@ -429,9 +442,11 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         else:
             def res(dlt):
                 q1 = K.integrate(qq, dlt)
-                return _residual(mx, fk(q1), q1, q_tick, targets, root_t, c)[0]
+                return _residual(mx, fk(q1), q1, q_tick, targets, root_t, c, momentum)[0]
             J = -jax.jacfwd(res)(jnp.zeros(nv, dtype))
-        rows = jnp.ones_like(e).at[18:21].set(_mom_scale(A, d, targets, c))
+        rows = jnp.ones_like(e)
+        if momentum:
+            rows = rows.at[ROW_MOMENTUM].set(_mom_scale(A, d, targets, c))
         es, Js = rows * e, rows[:, None] * J
         WJ = W[:, None] * Js
         lam = jnp.dot(es, W * es) + _LAMBDA0
@@ -460,7 +475,7 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
     def body(i, carry):
         qq, _ = carry
         d = fk(qq)
-        e, A = _residual(mx, d, qq, q_tick, targets, root_t, c)
+        e, A = _residual(mx, d, qq, q_tick, targets, root_t, c, momentum)
         tilt = K.tilt_angle(d.xmat[c.root_body].reshape(3, 3))
         info_rows = jnp.concatenate([e, d.subtree_com[c.root_body], tilt[None]])
         q_next = jax.lax.cond(i < n_iter, lambda: lm_update(qq, d, e, A), lambda: qq)
@@ -473,12 +488,12 @@ def ik_step(mx: Any, robot_consts: IKConstants, q: jax.Array, targets: IKTargets
         return q_new, None
     e = rows[:n_e]
     info = IKInfo(
-        sole_pos_err=jnp.stack([jnp.linalg.norm(e[0:3]), jnp.linalg.norm(e[6:9])]),
-        sole_rot_err=jnp.stack([jnp.linalg.norm(e[3:6]), jnp.linalg.norm(e[9:12])]),
-        com_err=jnp.linalg.norm(e[12:15]),
-        root_rot_err=jnp.linalg.norm(e[15:18]),
-        ang_mom=targets.ang_mom - e[18:21],
-        ang_mom_err=jnp.linalg.norm(e[18:21]),
+        sole_pos_err=jnp.stack([jnp.linalg.norm(e[ROW_LEFT_POS]), jnp.linalg.norm(e[ROW_RIGHT_POS])]),
+        sole_rot_err=jnp.stack([jnp.linalg.norm(e[ROW_LEFT_ROT]), jnp.linalg.norm(e[ROW_RIGHT_ROT])]),
+        com_err=jnp.linalg.norm(e[ROW_COM]),
+        root_rot_err=jnp.linalg.norm(e[ROW_ROOT]),
+        ang_mom=targets.ang_mom - e[ROW_MOMENTUM],
+        ang_mom_err=jnp.linalg.norm(e[ROW_MOMENTUM]),
         tilt=rows[n_e + 3],
         com=rows[n_e:n_e + 3],
     )
