@@ -67,6 +67,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
+from capjax import perturb
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
 from capjax.push import push_force
@@ -206,6 +207,8 @@ class MjxConfig:
     scan_unroll: int = 1
     ik_linsolve: str = "lapack"
     record_trajectory: bool = False
+    sensing_delay: int = 0
+    actuation_delay: int = 0
 
     def __post_init__(self):
         import warnings
@@ -219,6 +222,10 @@ class MjxConfig:
                 raise ConfigError(f"MjxConfig.{f.name} = {v!r} must be a number")
             if f.type == "int" and int(v) != v:
                 raise ConfigError(f"MjxConfig.{f.name} = {v!r} must be an integer")
+        for k in ("sensing_delay", "actuation_delay"):
+            if not 0 <= getattr(self, k) <= 100:
+                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be an integer "
+                                  f"number of control ticks in [0, 100]")
         for k in ("decimation", "ik_iterations", "scan_unroll"):
             if getattr(self, k) < 1:
                 raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be an integer >= 1")
@@ -406,6 +413,7 @@ class LoopState:
     lift_done: jax.Array
     contact_prev: jax.Array
     t_contact_change: jax.Array
+    sense: perturb.SenseState  # delay lines of the estimate and the servo targets
 
 
 def start_data(mx, m, d):
@@ -474,6 +482,7 @@ class MjxPlant:
         self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
         r = self.robot
         self.mx = mjx.put_model(r.mj_model)
+        self.model_index = perturb.ModelIndex.from_robot(r)
         self.est_consts = est_lib.EstimatorConsts.from_robot(r)
         self.ik_consts = ik_lib.ik_constants(r)
         m = r.mj_model
@@ -520,9 +529,14 @@ class MjxPlant:
         # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
         am_track_min = 0.01 * weight
 
-        def rollout(params, gait, push):
+        def rollout(params, gait, push, model=None, noise=None):
             params.validate(gait)
             push.validate()
+            for x in (model, noise):
+                if x is not None:
+                    x.validate()
+            # (the simulated robot; the estimator and the IK keep the nominal ``mx``)
+            mx_sim = mx if model is None else perturb.apply_model(mx, model, self.model_index)
             dtype = d0.qpos.dtype
             w = lipm.omega(params.com_height)
             # Controller starts with its feet where the robot's soles are.
@@ -554,13 +568,17 @@ class MjxPlant:
                             tau_meas_f=jnp.zeros(2, dtype),
                             tau_cmd_f=jnp.zeros(2, dtype), am_sums=jnp.zeros(6, dtype),
                             sw_lifted=no, td_done=~no, lift_done=~no,
-                            contact_prev=jnp.ones(2, bool), t_contact_change=zero)
+                            contact_prev=jnp.ones(2, bool), t_contact_change=zero,
+                            sense=perturb.init_sense(est_lib.estimate(mx, d0, ec, layout, w), d0.ctrl,
+                                                     config.sensing_delay, config.actuation_delay))
 
             def tick(carry, _):
                 ls, gs, rec = carry
                 d = ls.d
                 time = d.time
-                e = est_lib.estimate(mx, d, ec, layout, w)
+                e_sim = est_lib.estimate(mx_sim, d, ec, layout, w)
+                e, sense1 = perturb.sense(e_sim, d, ls.sense, mx, self.model_index, model, noise,
+                                          jnp.round(time / dt).astype(jnp.int32), w, weight)
                 # Measured centroidal angular momentum (about the COM, world, N m s).
                 l_meas = ik_lib.centroidal_momentum(mx, d, ikc)
                 # Feet in contact are where the robot measures them (the swing foot's
@@ -709,10 +727,11 @@ class MjxPlant:
                 # the CMP commands, as foot force sensors would measure it)
                 tau_push = jnp.cross(p_app - e.com, f)[:2]
                 xfrc = jnp.zeros_like(d.xfrc_applied).at[torso].set(jnp.concatenate([f, torque]))
-                d = d.replace(ctrl=ctrl.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
+                ctrl_act, sense1 = perturb.delay_ctrl(ctrl, sense1)
+                d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
                 def phys(dd, _):
-                    return mjx.step(mx, dd), None
+                    return mjx.step(mx_sim, dd), None
 
                 d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
                 # Measured and commanded torques, low-passed alike (COG reference, records).
@@ -721,6 +740,7 @@ class MjxPlant:
                 tau_meas_f = ls.tau_meas_f + a_f * (tau_grf - ls.tau_meas_f)
                 tau_cmd_f = ls.tau_cmd_f + a_f * (tau - ls.tau_cmd_f)
                 # Records.
+                e_ctl, e = e, e_sim  # (records: the simulated robot, not what was sensed)
                 live = ~(rec.fell | rec.diverged)
                 finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
                 tilted = jnp.max(jnp.abs(e.torso_tilt)) > config.fall_tilt
@@ -797,7 +817,7 @@ class MjxPlant:
                                 tau_meas_f=tau_meas_f, tau_cmd_f=tau_cmd_f, am_sums=am_sums,
                                 sw_lifted=lifted & ~new_step, td_done=(ls.td_done | td_now) & ~new_step,
                                 lift_done=(ls.lift_done | lift_now) & ~new_step,
-                                contact_prev=e.contact, t_contact_change=t_change)
+                                contact_prev=e.contact, t_contact_change=t_change, sense=sense1)
                 gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
                 out = None
                 if config.record_trajectory:
@@ -812,7 +832,8 @@ class MjxPlant:
                                ang_mom=l_meas, tau_cmd=tau, tau_cmd_f=tau_cmd_f, tau_meas_f=tau_meas_f,
                                l_ref=l_ref, am_level=level, t_step=gs.t,
                                t_land=cmd.t_land, landed=gs.landed, contact=e.contact,
-                               touchdown=td_now, touchdown_error=td_err)
+                               touchdown=td_now, touchdown_error=td_err,
+                               com_sensed=e_ctl.com, ctrl_applied=ctrl_act)
                 return (ls1, gs_next, rec1), out
 
             (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,

@@ -13,6 +13,7 @@ import numpy as np
 
 from capjax.errors import ConfigError
 from capjax.params import ControllerParams, Strategies
+from capjax.perturb import MODEL_UNITS, NOISE_UNITS
 from capjax.paths import leaf_paths
 from capjax.push import PUSH_AXES, PUSH_SHAPES
 from capjax.sweep._checks import _fmt_allowed, _num
@@ -144,16 +145,25 @@ class Axis:
 
 
 
+#: Axes of the simulated robot's and its sensors' errors (full-body plant only):
+#: ``model.<ModelError field>``, ``sensing.<SensorNoise field>`` (capjax.perturb).
+ERROR_AXES = {**{f"model.{k}": ("model", u) for k, u in MODEL_UNITS.items()},
+              **{f"sensing.{k}": ("sensing", u) for k, u in NOISE_UNITS.items()}}
+
+
 def _axis_kind(name: str) -> tuple[str, str]:
     if name in PUSH_AXES:
         return "push", PUSH_AXES[name]
+    if name in ERROR_AXES:
+        return ERROR_AXES[name]
     if name == "strategy_set":
         return "strategy", ""
     if name in param_paths():
         return "param", param_units(name)
     raise ConfigError(
         f"unknown axis {name!r}: allowed axes are the push axes {_fmt_allowed(PUSH_AXES)}, "
-        f"'strategy_set', and the ControllerParams leaves {_fmt_allowed(param_paths())}")
+        f"'strategy_set', the ControllerParams leaves {_fmt_allowed(param_paths())}, and "
+        f"the robot's errors {_fmt_allowed(ERROR_AXES)}")
 
 
 def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis:
@@ -230,7 +240,12 @@ def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
         return ()
     if not isinstance(table, Mapping):
         raise ConfigError(f"[{where}] must be a table of axes")
-    axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in table.items())
+    # (``model.mass_scale = {...}`` unquoted in TOML is a table ``model``: flattened)
+    items = []
+    for n, d in table.items():
+        nested = n in ("model", "sensing") and isinstance(d, Mapping)
+        items += [(f"{n}.{k}", v) for k, v in d.items()] if nested else [(n, d)]
+    axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in items)
     names = [a.name for a in axes]
     for a, b in (("onset", "phase"), ("onset", "support"), ("onset", "step")):
         if a in names and b in names:

@@ -74,7 +74,8 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
         for s in range(0, n, chunk):
             cells = np.arange(s, min(s + chunk, n))
             params, pushes = grid.inputs(cells, size[cells])
-            handles.append((cells, runner.dispatch(params, spec.gait, pushes)))
+            errors = grid.errors(cells) if spec.plant == "mjx" else None
+            handles.append((cells, runner.dispatch(params, spec.gait, pushes, errors)))
         for cells, h in handles:
             rec = runner.fetch(h)
             ok[cells] = ~rec["fell"] & ~rec["diverged"]

@@ -149,6 +149,23 @@ class Grid:
                 params = dataclasses.replace(params, strategies=strat)
         return params, push
 
+    def errors(self, cells: np.ndarray):
+        """Host-side batched (ModelError, SensorNoise) of ``cells`` (the spec's [model] and
+        [sensing] tables, then the ``model.*`` / ``sensing.*`` axes)."""
+        cells = np.asarray(cells, dtype=np.int64)
+        return self._errors_of(self._values(cells), len(cells))
+
+    def _errors_of(self, vals: dict[str, np.ndarray], n: int):
+        from capjax.perturb import ModelError, SensorNoise
+        out = []
+        for kind, base in (("model", self.spec.model or ModelError()),
+                           ("sensing", self.spec.sensing or SensorNoise())):
+            b = _broadcast_params(base, n)
+            b = b.replace(**{a.name.split(".", 1)[1]: vals[a.name].astype(float)
+                             for a in self.axes if a.kind == kind})
+            out.append(b)
+        return tuple(out)
+
     def validate(self, block: int = 65536) -> None:
         """Check every cell's push and parameters (ConfigError naming the field).
 
@@ -168,6 +185,8 @@ class Grid:
                                        np.full(n, self.spec.boundary.high))
         push.validate()
         params.validate(self.spec.gait)
+        for e in self._errors_of(vals, n):
+            e.validate()
 
     def _corners(self) -> tuple[dict[str, np.ndarray], int]:
         cands = []

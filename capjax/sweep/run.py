@@ -202,7 +202,8 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
             _sigint.check()
             cells = np.arange(k * chunk, min((k + 1) * chunk, n))
             params, pushes = grid.inputs(cells)
-            handle = runner.dispatch(params, spec.gait, pushes)
+            handle = runner.dispatch(params, spec.gait, pushes,
+                                     grid.errors(cells) if spec.plant == "mjx" else None)
             if pending is not None:
                 finish(*pending)
             pending = (k, cells, handle)

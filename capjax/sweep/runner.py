@@ -128,9 +128,10 @@ def _batch_fn(config):
         return lambda p, g, q: _rollouts(p, g, q, config)
     roll = mjx_plant(config.robot, config.solver).rollout_fn(config.mjx)
 
-    def fn(p, g, q):
-        axes = jax.tree_util.tree_map(lambda _: 0, p)
-        return jax.vmap(lambda a, b: roll(a, g, b)[0], in_axes=(axes, 0))(p, q)
+    def fn(p, g, q, model, noise):
+        # (the robot's errors are batched like the parameters: one executable for any
+        # values, identity where the spec has none)
+        return jax.vmap(lambda a, b, c, e: roll(a, g, b, c, e)[0])(p, q, model, noise)
 
     return fn
 
@@ -178,14 +179,15 @@ class Runner:
         if key not in _COMPILED:
             with _precision(config):
                 t0 = time.perf_counter()
-                fn = jax.jit(parallel.per_device(
-                    _batch_fn(config), self.mesh,
-                    (parallel.BATCHED, parallel.SHARED, parallel.BATCHED)))
+                specs = (parallel.BATCHED, parallel.SHARED, parallel.BATCHED)
+                if self.plant == "mjx":
+                    specs += (parallel.BATCHED, parallel.BATCHED)
+                fn = jax.jit(parallel.per_device(_batch_fn(config), self.mesh, specs))
                 if self.plant == "mjx":
                     self.setup_time = time.perf_counter() - t0
                 p0 = _broadcast_params(ControllerParams(), self.chunk)
                 q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0, 0.0, 0.25)))
-                args = self._put(p0, GaitParams(), q0)
+                args = self._put(p0, GaitParams(), q0, self._errors(None))
                 if announce:  # (a full-body compile is silent for 30 s to minutes)
                     print(f"compiling the {self.chunk}-cell batch"
                           + (" of the full-body closed loop (30-120 s on a CPU; a cached "
@@ -213,7 +215,16 @@ class Runner:
         return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
                    - m.alias_size_in_bytes)
 
-    def _put(self, params, gait, pushes):
+    def _errors(self, errors):
+        """The (ModelError, SensorNoise) batch of a chunk: identity where None."""
+        if self.plant != "mjx":
+            return None
+        if errors is None:
+            from capjax.perturb import ModelError, SensorNoise
+            errors = tuple(_broadcast_params(e, self.chunk) for e in (ModelError(), SensorNoise()))
+        return errors
+
+    def _put(self, params, gait, pushes, errors=None):
         import jax
         from capjax import parallel
         cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, self.dtype), t)
@@ -224,21 +235,29 @@ class Runner:
             pushes = pushes.replace(shape=np.zeros(n))
         if pushes.ramp is None:
             pushes = pushes.replace(ramp=np.full(n, 0.25))
-        return (parallel.shard_batch(cast(params), self.mesh),
-                jax.device_put(cast(gait), self._replicated),
-                parallel.shard_batch(cast(pushes), self.mesh))
+        out = (parallel.shard_batch(cast(params), self.mesh),
+               jax.device_put(cast(gait), self._replicated),
+               parallel.shard_batch(cast(pushes), self.mesh))
+        if errors is not None:
+            out += tuple(parallel.shard_batch(cast(e), self.mesh) for e in errors)
+        return out
 
-    def dispatch(self, params, gait, pushes):
+    def dispatch(self, params, gait, pushes, errors=None):
         """Start one chunk (inputs of length <= chunk are padded by repeating the last
-        cell); returns a handle for :meth:`fetch`."""
+        cell); returns a handle for :meth:`fetch`. ``errors``: the chunk's (ModelError,
+        SensorNoise) of the full-body plant (:meth:`Grid.errors`; None: none)."""
         import jax
         n = len(pushes.magnitude)
         if not 0 < n <= self.chunk:
             raise ValueError(f"{n} cells do not fit a chunk of {self.chunk}")
+        if errors is not None and self.plant != "mjx":
+            raise ConfigError("model and sensing errors need the full-body (mjx) plant")
         pad = lambda x: np.concatenate([x, np.repeat(x[-1:], self.chunk - n)])
         params, pushes = jax.tree_util.tree_map(pad, (params, pushes))
+        if errors is not None:
+            errors = jax.tree_util.tree_map(pad, tuple(errors))
         with _precision(self.config):
-            return n, self.compiled(*self._put(params, gait, pushes))
+            return n, self.compiled(*self._put(params, gait, pushes, self._errors(errors)))
 
     def fetch(self, handle) -> dict[str, np.ndarray]:
         """Wait for a dispatched chunk: record fields of the plant (:func:`record_fields`)

@@ -25,7 +25,7 @@ from capjax.sweep.grid import Grid
 from capjax.sweep.mjx_setup import _mjx_setup
 
 _TOP_KEYS = ("name", "description", "robot", "plant", "seed", "simulation", "gait",
-             "params", "push", "axes", "boundary")
+             "params", "model", "sensing", "push", "axes", "boundary")
 _SIM_KEYS = ("dt", "duration", "standing_time", "fall_distance", "dtype")
 _GAIT_KEYS = tuple(f.name for f in dataclasses.fields(GaitParams))
 _PLANTS = ("lipm", "mjx")
@@ -76,6 +76,8 @@ class SweepSpec:
     axes: tuple[Axis, ...]
     boundary: BoundarySpec | None
     raw: Mapping[str, Any]
+    model: Any = None    # capjax.perturb.ModelError: the [model] table (full body only)
+    sensing: Any = None  # capjax.perturb.SensorNoise: the [sensing] table
 
     def __eq__(self, other):
         return isinstance(other, SweepSpec) and _canon(self.raw) == _canon(other.raw)
@@ -384,6 +386,11 @@ def _build_spec(raw: dict) -> SweepSpec:
     params = _override(base_params, raw.get("params") or {}, "params")
     params.validate(gait)
     push = _parse_push(raw.get("push") or {})
+    from capjax.perturb import ModelError, SensorNoise
+    model = _override(ModelError(), raw.get("model") or {}, "model")
+    sensing = _override(SensorNoise(), raw.get("sensing") or {}, "sensing")
+    model.validate()
+    sensing.validate()
 
     rng = np.random.default_rng(seed)
     axes = _parse_axes(raw.get("axes"), rng, "axes")
@@ -421,9 +428,17 @@ def _build_spec(raw: dict) -> SweepSpec:
         boundary = BoundarySpec(over, low, high, tol, baxes)
     if not axes and boundary is None:
         raise ConfigError("a spec needs an [axes] table, a [boundary] table or both")
+    errs = [f"axes.{a.name}" for a in (*axes, *(boundary.axes if boundary else ()))
+            if a.kind in ("model", "sensing")]
+    errs += [f"[{k}]" for k in ("model", "sensing") if raw.get(k)]
+    if errs and plant != "mjx":
+        raise ConfigError(f"{', '.join(errs)}: the robot's model and sensing errors "
+                          f"(capjax.perturb) need plant = 'mjx' (the full-body robot); the "
+                          f"LIPM plant has no multibody model or sensors")
     spec = SweepSpec(name=name, description=str(raw.get("description", "")), robot=robot,
                      plant=plant, seed=seed, config=config, gait=gait, params=params,
-                     push=push, axes=axes, boundary=boundary, raw=raw)
+                     push=push, axes=axes, boundary=boundary, raw=raw, model=model,
+                     sensing=sensing)
     # resolve the push of every cell once now, so errors show before any compilation
     if axes:
         spec.grid().validate()

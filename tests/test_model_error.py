@@ -1,0 +1,200 @@
+"""The robot's model errors (capjax.perturb.ModelError): batched physics against C MuJoCo,
+no recompilation per value, the identity error as today's rollout, spec axes and errors.
+
+Cost on a 2-core CPU: the physics test compiles a 12-world float64 scan of 50 MJX steps
+(about 90 s); the rollout test two 2-world closed loops of 50 ticks (float32).
+"""
+
+import copy
+
+import numpy as np
+import pytest
+
+from capjax import perturb
+from capjax.errors import ConfigError
+
+#: max |qpos| difference (rad, m) after 50 steps, MJX float64 against C MuJoCo (measured:
+#: 2e-15); the cells differ from the unperturbed one by 1e-6 or more.
+QPOS_TOL = 1e-10
+PHYS_STEPS = 50
+
+#: One cell per field (each alone), and two with several at once.
+ERRORS = [
+    perturb.ModelError(),
+    perturb.ModelError(mass_scale=1.3),
+    perturb.ModelError(torso_mass_scale=0.7),
+    perturb.ModelError(torso_com_x=0.04),
+    perturb.ModelError(torso_com_y=-0.03),
+    perturb.ModelError(torso_com_z=0.05),
+    perturb.ModelError(friction_scale=0.2),
+    perturb.ModelError(kp_scale=0.6),
+    perturb.ModelError(kv_scale=2.0),
+    perturb.ModelError(damping_scale=20.0),
+    perturb.ModelError(armature_scale=0.3),
+    perturb.ModelError(sole_scale=0.7),
+    perturb.ModelError(mass_scale=0.9, torso_com_x=-0.02, friction_scale=0.5, kp_scale=1.4,
+                       kv_scale=0.7, damping_scale=3.0, armature_scale=2.0, sole_scale=1.2),
+]
+
+
+def _stack(items):
+    import jax
+    import jax.numpy as jnp
+    return jax.tree_util.tree_map(lambda *x: jnp.asarray(x), *items)
+
+
+def test_batched_model_error_steps_as_c_mujoco_with_the_edited_model():
+    """Cell by cell: one vmapped MJX program over 13 ModelErrors (float64) against C
+    MuJoCo stepping a copy of the MjModel edited by apply_model_host, under the same
+    servo targets (a 5 Hz wiggle about the standing posture, 0.1 s)."""
+    import jax
+    import jax.numpy as jnp
+    import mujoco
+
+    from capjax import robots
+    from capjax._mjx import mjx
+    r = robots.load_robot("chidori")
+    m = r.mj_model
+    ix = perturb.ModelIndex.from_robot(r)
+    t = np.arange(PHYS_STEPS) * m.opt.timestep
+    ctrls = np.asarray(r.ctrl0)[None] + 0.05 * np.sin(2 * np.pi * 5.0 * t)[:, None]
+    d = mujoco.MjData(m)
+    d.qpos[:] = r.qpos0
+    d.ctrl[:] = r.ctrl0
+    mujoco.mj_forward(m, d)
+    with jax.enable_x64(True):
+        mx = mjx.put_model(m)
+        dx = mjx.put_data(m, d)
+        cs = jnp.asarray(ctrls)
+
+        @jax.jit
+        def run(errs):
+            def one(e):
+                mm = perturb.apply_model(mx, e, ix)
+                d1 = mjx.step(mm, dx.replace(ctrl=cs[0]))  # (then MJX's own contact dtypes)
+                body = lambda dd, c: (lambda n: (n, n.qpos))(mjx.step(mm, dd.replace(ctrl=c)))
+                return jnp.concatenate([d1.qpos[None], jax.lax.scan(body, d1, cs[1:])[1]])
+            return jax.vmap(one)(errs)
+
+        q = np.asarray(run(_stack(ERRORS)))
+        # other values, the same program
+        run(_stack([e.replace(mass_scale=1.05) for e in ERRORS]))
+        assert run._cache_size() == 1  # noqa: SLF001
+    for i, e in enumerate(ERRORS):
+        mc = copy.deepcopy(m)
+        perturb.apply_model_host(mc, e, ix)
+        dc = mujoco.MjData(mc)
+        dc.qpos[:] = r.qpos0
+        dc.ctrl[:] = r.ctrl0
+        mujoco.mj_forward(mc, dc)
+        q_c = []
+        for c in ctrls:
+            dc.ctrl[:] = c
+            mujoco.mj_step(mc, dc)
+            q_c.append(dc.qpos.copy())
+        err = np.abs(np.asarray(q_c) - q[i]).max()
+        assert err < QPOS_TOL, f"cell {i} ({e}): MJX vs C max |qpos error| = {err:.3g}"
+        if i:
+            moved = np.abs(q[i] - q[0]).max()
+            assert moved > 1e-6, f"cell {i} ({e}) is the unperturbed physics ({moved:.3g})"
+
+
+def test_identity_is_todays_rollout_and_values_do_not_recompile():
+    """The closed loop with the identity ModelError and zero noise gives the records and
+    states of the loop without them (to float32 rounding); other values run in the same
+    compiled program and change the physics."""
+    import jax
+    import jax.numpy as jnp
+
+    import capjax as cj
+    with jax.enable_x64(False):
+        from capjax.plants import mjx as pm
+        plant = pm.MjxPlant("chidori")
+        roll = plant.rollout_fn(pm.MjxConfig(duration=0.1, record_trajectory=True))
+        p = plant.default_params()
+        g = plant.default_gait()
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        push = cj.Push(magnitude=f32([0.0, 0.0]), direction=f32([0.0, 0.0]),
+                       onset=f32([0.02, 0.02]), duration=f32([0.05, 0.05]),
+                       height=f32([1.0, 1.0]))
+        none = jax.jit(jax.vmap(lambda q: roll(p, g, q)))
+        with_err = jax.jit(jax.vmap(lambda q, e, n: roll(p, g, q, e, n)))
+        ident = _stack([perturb.ModelError()] * 2)
+        quiet = _stack([perturb.SensorNoise()] * 2)
+        rec0, tr0 = none(push)
+        rec1, tr1 = with_err(push, ident, quiet)
+        moved = _stack([perturb.ModelError(mass_scale=1.2), perturb.ModelError(kp_scale=0.5)])
+        rec2, tr2 = with_err(push, moved, quiet)
+        assert with_err._cache_size() == 1  # noqa: SLF001
+    # (float32 rounding of a batched model against a closed-over one: the states agree to
+    # 1e-6, the contact forces' ZMP, from an unconverged 4-iteration solver, to 3e-5 m)
+    for k, tol in (("qpos", 1e-5), ("com", 1e-5), ("ctrl", 1e-5), ("zmp_meas", 1e-4)):
+        np.testing.assert_allclose(np.asarray(tr1[k]), np.asarray(tr0[k]), atol=tol,
+                                   err_msg=k)
+    for f in ("fell", "diverged", "slip", "zmp_error"):
+        np.testing.assert_allclose(np.asarray(getattr(rec1, f)), np.asarray(getattr(rec0, f)),
+                                   atol=1e-6, err_msg=f)
+    assert np.abs(np.asarray(tr2["qpos"]) - np.asarray(tr0["qpos"])).max() > 1e-4
+
+
+# ---- spec axes and errors (no rollouts) ------------------------------------------------------
+
+SPEC = """
+plant = "mjx"
+[simulation]
+duration = 2.0
+[push]
+magnitude = 0.0
+onset = 1.2
+[axes]
+model.mass_scale = {values = [1.0, 1.2]}
+"model.torso_com_x" = {start = -0.02, stop = 0.02, num = 3}
+"sensing.com" = {values = [0.0, 0.01]}
+"""
+
+
+def test_model_and_sensing_axes_build_the_cells_errors():
+    from capjax.sweep import load_spec
+    s = load_spec(SPEC + "[model]\nkp_scale = 0.8\n")
+    assert [a.name for a in s.axes] == ["model.mass_scale", "model.torso_com_x", "sensing.com"]
+    g = s.grid()
+    model, noise = g.errors(np.arange(g.n_cells))
+    np.testing.assert_allclose(model.mass_scale, np.repeat([1.0, 1.2], 6))
+    np.testing.assert_allclose(model.torso_com_x, np.tile(np.repeat([-0.02, 0.0, 0.02], 2), 2))
+    np.testing.assert_allclose(noise.com, np.tile([0.0, 0.01], 6))
+    np.testing.assert_allclose(model.kp_scale, 0.8)   # the [model] table, in every cell
+    np.testing.assert_allclose(model.friction_scale, 1.0)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("[1.0, 1.2]", "[-0.5, 1.2]"), "ModelError.mass_scale = -0.5 must be finite and in (0, 10]"),
+    (("model.mass_scale", "model.friction_scale"), None),
+    (("model.mass_scale", "model.mass"), "unknown axis 'model.mass'"),
+    (('"sensing.com" = {values = [0.0, 0.01]}', '"sensing.com" = {values = [-0.01]}'),
+     "SensorNoise.com = -0.01 must be finite and in [0, inf) m"),
+    (("duration = 2.0", "duration = 2.0\nsensing_delay = 1.5"),
+     "simulation.sensing_delay = 1.5 must be an integer"),
+    (("duration = 2.0", "duration = 2.0\nactuation_delay = -1"),
+     "actuation_delay = -1 must be an integer number of control ticks in [0, 100]"),
+    (('plant = "mjx"', 'plant = "lipm"'), "need plant = 'mjx'"),
+])
+def test_bad_values_are_errors_naming_the_field(edit, message):
+    from capjax.sweep import load_spec
+    text = SPEC.replace(*edit)
+    if message is None:  # friction 0 is refused, 0.1 taken
+        load_spec(text.replace("[1.0, 1.2]", "[0.1, 1.2]"))
+        text, message = (text.replace("[1.0, 1.2]", "[0.0, 1.2]"),
+                         "ModelError.friction_scale = 0 must be finite and in (0, 10]")
+    with pytest.raises(ConfigError) as e:
+        load_spec(text)
+    assert message in str(e.value)
+
+
+def test_model_error_validate_rejects_each_bad_field():
+    for k, v in (("mass_scale", 0.0), ("torso_mass_scale", -1.0), ("kp_scale", 0.0),
+                 ("kv_scale", np.nan), ("torso_com_z", 0.8), ("sole_scale", 0.1),
+                 ("damping_scale", -1.0)):
+        with pytest.raises(ConfigError, match=f"ModelError.{k} = "):
+            perturb.ModelError(**{k: v}).validate()
+    with pytest.raises(ConfigError, match="SensorNoise.seed = 1.5 must be an integer"):
+        perturb.SensorNoise(seed=1.5).validate()
