@@ -58,6 +58,11 @@ class ModelError:
     armature_scale: float = 1.0    # 1, the joints' armature (rotor inertia, dof_armature)
     sole_scale: float = 1.0        # 1, the sole's contact points' spread about the sole
     #                                site, in x and y (the sole's length and width)
+    floor_pitch: float = 0.0       # rad, a slope: > 0 rises ahead (+x), walking uphill
+    floor_roll: float = 0.0        # rad, ... > 0 rises to the left (+y)
+    #                                (as gravity tilted in the floor's frame, which is the
+    #                                world frame of the simulation and of the controller:
+    #                                its attitude readings are then relative to the slope)
 
     def validate(self) -> None:
         """ConfigError naming the field, its value and the allowed range."""
@@ -74,6 +79,8 @@ class ModelError:
         for k in ("damping_scale", "armature_scale"):
             _check("ModelError", k, getattr(self, k), 0.0, 100.0)
         _check("ModelError", "sole_scale", self.sole_scale, 0.2, 3.0)
+        for k in ("floor_pitch", "floor_roll"):
+            _check("ModelError", k, getattr(self, k), -0.3, 0.3, hint=" rad")
 
 
 @pytree_dataclass
@@ -102,7 +109,8 @@ class SensorNoise:
 
 
 #: Field docs (units, meaning) for result coordinates and tables.
-MODEL_UNITS = {f.name: ("m" if f.name.startswith("torso_com") else "1")
+MODEL_UNITS = {f.name: ("m" if f.name.startswith("torso_com") else
+                       "rad" if f.name.startswith("floor_") else "1")
                for f in dataclasses.fields(ModelError)}
 NOISE_UNITS = {"com": "m", "com_vel": "m/s", "force": "N", "zmp": "m", "seed": "1"}
 
@@ -157,11 +165,36 @@ def apply_model(mx, err: ModelError, ix: ModelIndex):
     pos = mx.geom_pos[sg]
     spread = (f(err.sole_scale) - 1.0) * (pos - jnp.asarray(ix.sole_centre, pos.dtype))
     geom_pos = mx.geom_pos.at[sg, :2].add(spread[:, :2])
-    return mx.replace(body_mass=mx.body_mass * s_mass,
+    g = _quat_rot_inv(floor_quat(f(err.floor_pitch), f(err.floor_roll)), mx.opt.gravity)
+    return mx.replace(opt=mx.opt.replace(gravity=g), body_mass=mx.body_mass * s_mass,
                       body_inertia=mx.body_inertia * s_mass[:, None],
                       body_ipos=ipos, geom_friction=fr, actuator_gainprm=gain,
                       actuator_biasprm=bias, dof_damping=mx.dof_damping * f(err.damping_scale),
                       dof_armature=mx.dof_armature * f(err.armature_scale), geom_pos=geom_pos)
+
+
+def floor_quat(pitch, roll):
+    """The floor's rotation (w, x, y, z): about y by -pitch (the normal leans back, the
+    floor rises ahead), then about x by roll (the floor rises to the left)."""
+    qy = jnp.stack([jnp.cos(-pitch / 2), 0.0 * pitch, jnp.sin(-pitch / 2), 0.0 * pitch])
+    qx = jnp.stack([jnp.cos(roll / 2), jnp.sin(roll / 2), 0.0 * roll, 0.0 * roll])
+    return _quat_mul(qy, qx)
+
+
+def _quat_rot_inv(q, v):
+    """``v`` in the frame rotated by ``q`` from the world (R(q)^T v)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r = jnp.stack([jnp.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)]),
+                   jnp.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)]),
+                   jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])])
+    return r.T @ v
+
+
+def _quat_mul(a, b):
+    w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
+    w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
+    return jnp.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
 
 
 def apply_model_host(m, err: ModelError, ix: ModelIndex) -> None:
@@ -176,6 +209,8 @@ def apply_model_host(m, err: ModelError, ix: ModelIndex) -> None:
         m.body_inertia[b] *= k
     m.body_ipos[torso] += [float(err.torso_com_x), float(err.torso_com_y),
                            float(err.torso_com_z)]
+    # (C MuJoCo skips a frame flagged the same as its body's; MJX computes every frame)
+    m.body_sameframe[torso] = 0
     m.geom_friction[:, 0] *= float(err.friction_scale)
     m.actuator_gainprm[:, 0] *= float(err.kp_scale)
     m.actuator_biasprm[:, 1] *= float(err.kp_scale)
@@ -184,6 +219,15 @@ def apply_model_host(m, err: ModelError, ix: ModelIndex) -> None:
     m.dof_armature[:] *= float(err.armature_scale)
     for g, c in zip(ix.sole_geoms, ix.sole_centre):
         m.geom_pos[g, :2] = c[:2] + float(err.sole_scale) * (m.geom_pos[g, :2] - c[:2])
+    import mujoco
+    qy, qx, q = np.zeros(4), np.zeros(4), np.zeros(4)
+    mujoco.mju_axisAngle2Quat(qy, np.array([0.0, 1.0, 0.0]), -float(err.floor_pitch))
+    mujoco.mju_axisAngle2Quat(qx, np.array([1.0, 0.0, 0.0]), float(err.floor_roll))
+    mujoco.mju_mulQuat(q, qy, qx)
+    qi, g = np.zeros(4), np.zeros(3)
+    mujoco.mju_negQuat(qi, q)
+    mujoco.mju_rotVecQuat(g, np.array(m.opt.gravity), qi)
+    m.opt.gravity[:] = g
 
 
 def believed_com(mx, d, ix: ModelIndex):

@@ -32,8 +32,11 @@ ERRORS = [
     perturb.ModelError(damping_scale=20.0),
     perturb.ModelError(armature_scale=0.3),
     perturb.ModelError(sole_scale=0.7),
+    perturb.ModelError(floor_pitch=0.05),
+    perturb.ModelError(floor_roll=-0.04),
     perturb.ModelError(mass_scale=0.9, torso_com_x=-0.02, friction_scale=0.5, kp_scale=1.4,
-                       kv_scale=0.7, damping_scale=3.0, armature_scale=2.0, sole_scale=1.2),
+                       kv_scale=0.7, damping_scale=3.0, armature_scale=2.0, sole_scale=1.2,
+                       floor_pitch=-0.03, floor_roll=0.02),
 ]
 
 
@@ -44,7 +47,7 @@ def _stack(items):
 
 
 def test_batched_model_error_steps_as_c_mujoco_with_the_edited_model():
-    """Cell by cell: one vmapped MJX program over 13 ModelErrors (float64) against C
+    """Cell by cell: one vmapped MJX program over 15 ModelErrors (float64) against C
     MuJoCo stepping a copy of the MjModel edited by apply_model_host, under the same
     servo targets (a 5 Hz wiggle about the standing posture, 0.1 s)."""
     import jax
@@ -198,3 +201,40 @@ def test_model_error_validate_rejects_each_bad_field():
             perturb.ModelError(**{k: v}).validate()
     with pytest.raises(ConfigError, match="SensorNoise.seed = 1.5 must be an integer"):
         perturb.SensorNoise(seed=1.5).validate()
+
+
+def test_the_estimator_keeps_the_nominal_models_com():
+    """believed_com of a state of the edited robot (torso COM moved, masses scaled) is the
+    COM and COM velocity that C MuJoCo's nominal model gives at the same qpos and qvel
+    (``subtree_com`` and ``subtree_linvel`` of the root), not the simulated one."""
+    import jax
+    import mujoco
+
+    from capjax import robots
+    from capjax._mjx import mjx
+    r = robots.load_robot("chidori")
+    m = r.mj_model
+    ix = perturb.ModelIndex.from_robot(r)
+    rng = np.random.default_rng(0)
+    qpos = np.array(r.qpos0)
+    qpos[7:] += rng.uniform(-0.2, 0.2, m.nq - 7)
+    qvel = rng.uniform(-1.0, 1.0, m.nv)
+    e = perturb.ModelError(mass_scale=1.2, torso_mass_scale=0.8, torso_com_x=0.05,
+                           torso_com_z=-0.04)
+
+    def state(model):
+        d = mujoco.MjData(model)
+        d.qpos[:], d.qvel[:] = qpos, qvel
+        mujoco.mj_forward(model, d)
+        mujoco.mj_subtreeVel(model, d)
+        return d
+
+    mc = copy.deepcopy(m)
+    perturb.apply_model_host(mc, e, ix)
+    sim, nom = state(mc), state(m)
+    with jax.enable_x64(True):
+        com, vel = perturb.believed_com(mjx.put_model(m), mjx.put_data(mc, sim), ix)
+    root = ix.root_body
+    np.testing.assert_allclose(np.asarray(com), nom.subtree_com[root], atol=1e-12)
+    np.testing.assert_allclose(np.asarray(vel), nom.subtree_linvel[root], atol=1e-12)
+    assert np.abs(sim.subtree_com[root] - nom.subtree_com[root]).max() > 5e-3

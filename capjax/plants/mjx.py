@@ -167,6 +167,10 @@ class MjxConfig:
     ik_linsolve: how the IK solves its LM steps (``ik_step``'s ``linsolve``): ``"lapack"``
     (default) or ``"unrolled"`` (an elementwise Cholesky that XLA fuses; a speed setting,
     the same steps to rounding).
+    sensing_delay, actuation_delay: integer control ticks by which the controller's
+    estimate lags the robot (every field of it) and the servo targets reach the servos
+    (ring buffers, filled with the start state's values; :mod:`capjax.perturb`, where
+    the robot's model errors and sensor noise are, batched).
     """
 
     duration: float = 4.0

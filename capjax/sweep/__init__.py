@@ -69,6 +69,27 @@ the other :class:`capjax.plants.mjx.MjxConfig` fields; ``dt``, if given, must eq
 robot's physics step (2 ms); it always runs in float32. Each robot's stabiliser settings
 come from its spec's ``[loop]`` table (robots/README.md).
 
+The robot's errors (full body only; :mod:`capjax.perturb`): ``[model]`` sets fields of
+:class:`capjax.perturb.ModelError` (the simulated robot against its MJCF: ``mass_scale``,
+``torso_mass_scale``, ``torso_com_x/y/z``, ``friction_scale``, ``kp_scale``, ``kv_scale``,
+``damping_scale``, ``armature_scale``, ``sole_scale``) and ``[sensing]`` those of
+:class:`capjax.perturb.SensorNoise` (``com``, ``com_vel``, ``force``, ``zmp`` standard
+deviations, ``seed``), in every cell; ``model.<field>`` and ``sensing.<field>`` axes sweep
+them (batched: one compiled program for any values)::
+
+    [axes]
+    model.mass_scale = {values = [0.8, 1.0, 1.2]}
+    model.friction_scale = {start = 0.3, stop = 1.0, num = 8}
+    "sensing.com_vel" = {random = {low = 0.0, high = 0.05, method = "sobol"}, num = 64}
+
+The controller's own model error is its ``[params]`` (``mass``, ``com_height``, ``sole``:
+what it believes). Delays are static loop settings: ``[simulation] sensing_delay`` and
+``actuation_delay`` (integer control ticks).
+
+Random axes may be quasi-random: ``random = {low, high, method = "sobol"}`` (scrambled
+Sobol points) or ``"lhs"`` (Latin hypercube), drawn jointly for all the random axes of the
+table (which must then share the method) with ``scipy.stats.qmc``, seeded by ``seed``.
+
 Execution (:func:`run_sweep`): the grid is flattened to cells and cut into fixed-size
 chunks (a multiple of the device count), every chunk runs the same jitted, sharded batch
 (all ControllerParams leaves are batched, so one compilation serves every sweep with the

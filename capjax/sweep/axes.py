@@ -86,6 +86,7 @@ class Axis:
     random: bool = False
     span: tuple | None = None  # (start, stop, num): inclusive linspace, rounded to 12 decimals
     draw: tuple | None = None  # (low, high, num, PCG64 state): uniform draws
+    sampling: str = "uniform"  # random axes: "uniform", "sobol" or "lhs" (joint, in values_)
 
     def __len__(self) -> int:
         if self.values_ is not None:
@@ -223,8 +224,13 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
         # see Axis)
         return Axis(name, None, kind, units, span=(a, b, num))
     r = d["random"]
-    if not isinstance(r, Mapping) or set(r) != {"low", "high"}:
-        raise ConfigError(f"{w}.random must be a table {{low, high}}, got {r!r}")
+    if not isinstance(r, Mapping) or not {"low", "high"} <= set(r) <= {"low", "high", "method"}:
+        raise ConfigError(f"{w}.random must be a table {{low, high}} or {{low, high, method}}, "
+                          f"got {r!r}")
+    method = r.get("method", "uniform")
+    if method not in SAMPLINGS:
+        raise ConfigError(f"{w}.random.method = {method!r} is unknown: allowed methods are "
+                          f"{_fmt_allowed(SAMPLINGS)}")
     lo, hi = _num(f"{w}.random.low", r["low"]), _num(f"{w}.random.high", r["high"])
     if not hi > lo:
         raise ConfigError(f"{w}: empty range (random.low = {lo:g} >= random.high = {hi:g})")
@@ -232,10 +238,55 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
     # so the axes after this one draw what they would have drawn
     state = rng.bit_generator.state
     rng.bit_generator.advance(num)
-    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state))
+    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state),
+                sampling=method)
 
 
-def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
+#: How a random axis is drawn: independent uniform draws, or one joint quasi-random design
+#: of all the random axes of a table (scipy.stats.qmc, scrambled with the spec's seed).
+SAMPLINGS = {"uniform": "uniform random", "sobol": "scrambled Sobol sequence",
+             "lhs": "Latin hypercube"}
+#: Most samples of a quasi-random design (its points are built at once).
+MAX_QMC_SAMPLES = 10_000_000
+
+
+def _quasi_random(axes: tuple[Axis, ...], seed: int, where: str) -> tuple[Axis, ...]:
+    """The random axes with a ``method`` other than uniform drawn as one joint design
+    (each axis a column, scaled to its [low, high))."""
+    qmc_axes = [a for a in axes if a.random and a.sampling != "uniform"]
+    if not qmc_axes:
+        return axes
+    methods = {a.sampling for a in axes if a.random}
+    if len(methods) > 1:
+        raise ConfigError(f"[{where}]: the random axes share one 'sample' dimension and one "
+                          f"design: give them the same random.method, got "
+                          f"{ {a.name: a.sampling for a in axes if a.random} }")
+    num = len(qmc_axes[0])
+    if num > MAX_QMC_SAMPLES:
+        raise ConfigError(f"[{where}]: a {qmc_axes[0].sampling} design of {num} samples is "
+                          f"more than {MAX_QMC_SAMPLES} (its points are built at once)")
+    import warnings
+
+    from scipy.stats import qmc
+    d = len(qmc_axes)
+    eng = (qmc.Sobol(d, scramble=True, seed=seed) if qmc_axes[0].sampling == "sobol"
+           else qmc.LatinHypercube(d, seed=seed))
+    with warnings.catch_warnings():  # (Sobol's balance wants 2^k points: said in the docs)
+        warnings.simplefilter("ignore", UserWarning)
+        u = eng.random(num)
+    out, j = [], 0
+    for a in axes:
+        if a in qmc_axes:
+            lo, hi = a.draw[:2]
+            vals = tuple(float(x) for x in lo + (hi - lo) * u[:, j])
+            out.append(dataclasses.replace(a, values_=vals, draw=None))
+            j += 1
+        else:
+            out.append(a)
+    return tuple(out)
+
+
+def _parse_axes(table: Any, rng, where: str, seed: int = 0) -> tuple[Axis, ...]:
     if table is None:
         return ()
     if not isinstance(table, Mapping):
@@ -258,6 +309,7 @@ def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
     if len(set(nums.values())) > 1:
         raise ConfigError(f"[{where}]: random axes share one 'sample' dimension and must "
                           f"have the same num, got {nums}")
+    axes = _quasi_random(axes, seed, where)
     for a in axes:
         _check_axis_range(a, where)
     return axes

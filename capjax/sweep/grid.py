@@ -261,7 +261,8 @@ class Grid:
             for a in axes:
                 attrs = {"units": a.units, "long_name": PUSH_DOCS.get(a.name, a.name)}
                 if a.random:
-                    attrs["sampling"] = "uniform random"
+                    from capjax.sweep.axes import SAMPLINGS
+                    attrs["sampling"] = SAMPLINGS[a.sampling]
                 out[a.name] = (d, a.array, attrs)
             if d == "sample":
                 out["sample"] = ("sample", np.arange(self.shape[self.dims.index("sample")]),

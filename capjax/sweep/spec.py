@@ -393,7 +393,7 @@ def _build_spec(raw: dict) -> SweepSpec:
     sensing.validate()
 
     rng = np.random.default_rng(seed)
-    axes = _parse_axes(raw.get("axes"), rng, "axes")
+    axes = _parse_axes(raw.get("axes"), rng, "axes", seed)
     boundary = None
     if raw.get("boundary") is not None:
         b = _check_keys("boundary", raw["boundary"], ("over", "low", "high", "tol", "axes"))
@@ -414,7 +414,7 @@ def _build_spec(raw: dict) -> SweepSpec:
                 f"boundary.tol = {tol:g} {PUSH_AXES[over]} must be in [{tol_min:.3g}, "
                 f"{high - low:g}] (from (high - low) / 2^{MAX_BISECTIONS} to high - low: at "
                 f"most {MAX_BISECTIONS} bisection steps)")
-        baxes = _parse_axes(b.get("axes"), rng, "boundary.axes")
+        baxes = _parse_axes(b.get("axes"), rng, "boundary.axes", seed + 1)
         for a in baxes:
             if a.name == over:
                 raise ConfigError(f"boundary.axes.{a.name}: the boundary bisects over "
