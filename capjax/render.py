@@ -646,5 +646,14 @@ def _grid_index(dim: str, text: str, coord: np.ndarray, units: str) -> int:
 def spec_cell(spec, cell: int):
     """(ControllerParams, Push) with scalar leaves of flat cell ``cell`` of ``spec``'s grid."""
     import jax
+
+    from capjax.perturb import ModelError, SensorNoise
+    errs = [f"axes.{a.name}" for a in spec.axes if a.kind in ("model", "sensing")]
+    errs += [f"[{k}]" for k, base in (("model", ModelError()), ("sensing", SensorNoise()))
+             if getattr(spec, k) not in (None, base)]
+    if errs:  # (a replay of the nominal robot would be silently another rollout)
+        raise ConfigError(f"{', '.join(errs)}: replaying a cell with the robot's model or "
+                          f"sensing errors is not supported yet (capjax.perturb; the sweep's "
+                          f"records are right, the replay would drop the errors)")
     params, push = spec.grid().inputs(np.array([cell]))
     return jax.tree_util.tree_map(lambda x: np.asarray(x)[0], (params, push))

@@ -238,3 +238,15 @@ def test_the_estimator_keeps_the_nominal_models_com():
     np.testing.assert_allclose(np.asarray(com), nom.subtree_com[root], atol=1e-12)
     np.testing.assert_allclose(np.asarray(vel), nom.subtree_linvel[root], atol=1e-12)
     assert np.abs(sim.subtree_com[root] - nom.subtree_com[root]).max() > 5e-3
+
+
+def test_a_replay_refuses_cells_with_robot_errors():
+    from capjax import render
+    from capjax.sweep import load_spec
+    with pytest.raises(ConfigError, match="axes.model.mass_scale, axes.model.torso_com_x, "
+                                          "axes.sensing.com: replaying a cell"):
+        render.spec_cell(load_spec(SPEC), 0)
+    with pytest.raises(ConfigError, match=r"\[model\]: replaying a cell"):
+        render.spec_cell(load_spec(SPEC.split("[axes]")[0] + "[model]\nkp_scale = 0.8\n"
+                                   "[axes]\ndirection = {values = [0.0]}\n"), 0)
+    render.spec_cell(load_spec(SPEC.split("[axes]")[0] + "[axes]\ndirection = {values = [0.0]}\n"), 0)
