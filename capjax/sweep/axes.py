@@ -13,6 +13,7 @@ import numpy as np
 
 from capjax.errors import ConfigError
 from capjax.params import ControllerParams, Strategies
+from capjax.perturb import MODEL_UNITS, NOISE_UNITS
 from capjax.paths import leaf_paths
 from capjax.push import PUSH_AXES, PUSH_SHAPES
 from capjax.sweep._checks import _fmt_allowed, _num
@@ -85,6 +86,7 @@ class Axis:
     random: bool = False
     span: tuple | None = None  # (start, stop, num): inclusive linspace, rounded to 12 decimals
     draw: tuple | None = None  # (low, high, num, PCG64 state): uniform draws
+    sampling: str = "uniform"  # random axes: "uniform", "sobol" or "lhs" (joint, in values_)
 
     def __len__(self) -> int:
         if self.values_ is not None:
@@ -144,16 +146,25 @@ class Axis:
 
 
 
+#: Axes of the simulated robot's and its sensors' errors (full-body plant only):
+#: ``model.<ModelError field>``, ``sensing.<SensorNoise field>`` (capjax.perturb).
+ERROR_AXES = {**{f"model.{k}": ("model", u) for k, u in MODEL_UNITS.items()},
+              **{f"sensing.{k}": ("sensing", u) for k, u in NOISE_UNITS.items()}}
+
+
 def _axis_kind(name: str) -> tuple[str, str]:
     if name in PUSH_AXES:
         return "push", PUSH_AXES[name]
+    if name in ERROR_AXES:
+        return ERROR_AXES[name]
     if name == "strategy_set":
         return "strategy", ""
     if name in param_paths():
         return "param", param_units(name)
     raise ConfigError(
         f"unknown axis {name!r}: allowed axes are the push axes {_fmt_allowed(PUSH_AXES)}, "
-        f"'strategy_set', and the ControllerParams leaves {_fmt_allowed(param_paths())}")
+        f"'strategy_set', the ControllerParams leaves {_fmt_allowed(param_paths())}, and "
+        f"the robot's errors {_fmt_allowed(ERROR_AXES)}")
 
 
 def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis:
@@ -213,8 +224,13 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
         # see Axis)
         return Axis(name, None, kind, units, span=(a, b, num))
     r = d["random"]
-    if not isinstance(r, Mapping) or set(r) != {"low", "high"}:
-        raise ConfigError(f"{w}.random must be a table {{low, high}}, got {r!r}")
+    if not isinstance(r, Mapping) or not {"low", "high"} <= set(r) <= {"low", "high", "method"}:
+        raise ConfigError(f"{w}.random must be a table {{low, high}} or {{low, high, method}}, "
+                          f"got {r!r}")
+    method = r.get("method", "uniform")
+    if method not in SAMPLINGS:
+        raise ConfigError(f"{w}.random.method = {method!r} is unknown: allowed methods are "
+                          f"{_fmt_allowed(SAMPLINGS)}")
     lo, hi = _num(f"{w}.random.low", r["low"]), _num(f"{w}.random.high", r["high"])
     if not hi > lo:
         raise ConfigError(f"{w}: empty range (random.low = {lo:g} >= random.high = {hi:g})")
@@ -222,15 +238,65 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
     # so the axes after this one draw what they would have drawn
     state = rng.bit_generator.state
     rng.bit_generator.advance(num)
-    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state))
+    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state),
+                sampling=method)
 
 
-def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
+#: How a random axis is drawn: independent uniform draws, or one joint quasi-random design
+#: of all the random axes of a table (scipy.stats.qmc, scrambled with the spec's seed).
+SAMPLINGS = {"uniform": "uniform random", "sobol": "scrambled Sobol sequence",
+             "lhs": "Latin hypercube"}
+#: Most samples of a quasi-random design (its points are built at once).
+MAX_QMC_SAMPLES = 10_000_000
+
+
+def _quasi_random(axes: tuple[Axis, ...], seed: int, where: str) -> tuple[Axis, ...]:
+    """The random axes with a ``method`` other than uniform drawn as one joint design
+    (each axis a column, scaled to its [low, high))."""
+    qmc_axes = [a for a in axes if a.random and a.sampling != "uniform"]
+    if not qmc_axes:
+        return axes
+    methods = {a.sampling for a in axes if a.random}
+    if len(methods) > 1:
+        raise ConfigError(f"[{where}]: the random axes share one 'sample' dimension and one "
+                          f"design: give them the same random.method, got "
+                          f"{ {a.name: a.sampling for a in axes if a.random} }")
+    num = len(qmc_axes[0])
+    if num > MAX_QMC_SAMPLES:
+        raise ConfigError(f"[{where}]: a {qmc_axes[0].sampling} design of {num} samples is "
+                          f"more than {MAX_QMC_SAMPLES} (its points are built at once)")
+    import warnings
+
+    from scipy.stats import qmc
+    d = len(qmc_axes)
+    eng = (qmc.Sobol(d, scramble=True, seed=seed) if qmc_axes[0].sampling == "sobol"
+           else qmc.LatinHypercube(d, seed=seed))
+    with warnings.catch_warnings():  # (Sobol's balance wants 2^k points: said in the docs)
+        warnings.simplefilter("ignore", UserWarning)
+        u = eng.random(num)
+    out, j = [], 0
+    for a in axes:
+        if a in qmc_axes:
+            lo, hi = a.draw[:2]
+            vals = tuple(float(x) for x in lo + (hi - lo) * u[:, j])
+            out.append(dataclasses.replace(a, values_=vals, draw=None))
+            j += 1
+        else:
+            out.append(a)
+    return tuple(out)
+
+
+def _parse_axes(table: Any, rng, where: str, seed: int = 0) -> tuple[Axis, ...]:
     if table is None:
         return ()
     if not isinstance(table, Mapping):
         raise ConfigError(f"[{where}] must be a table of axes")
-    axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in table.items())
+    # (``model.mass_scale = {...}`` unquoted in TOML is a table ``model``: flattened)
+    items = []
+    for n, d in table.items():
+        nested = n in ("model", "sensing") and isinstance(d, Mapping)
+        items += [(f"{n}.{k}", v) for k, v in d.items()] if nested else [(n, d)]
+    axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in items)
     names = [a.name for a in axes]
     for a, b in (("onset", "phase"), ("onset", "support"), ("onset", "step")):
         if a in names and b in names:
@@ -243,6 +309,7 @@ def _parse_axes(table: Any, rng, where: str) -> tuple[Axis, ...]:
     if len(set(nums.values())) > 1:
         raise ConfigError(f"[{where}]: random axes share one 'sample' dimension and must "
                           f"have the same num, got {nums}")
+    axes = _quasi_random(axes, seed, where)
     for a in axes:
         _check_axis_range(a, where)
     return axes
