@@ -464,16 +464,17 @@ class MjxPlant:
     trajectory or None)`` that is jit/vmap-compatible (single robot; vmap outside).
     """
 
-    def __init__(self, robot_name: str = "chidori", solver=None):
+    def __init__(self, robot_name: str = "chidori", solver=None, physics: str = "jax"):
         import mujoco
         from capjax._mjx import mjx
 
-        from capjax import robots
+        from capjax import physics as physics_lib, robots
         from capjax.wholebody import ik as ik_lib
 
+        self.physics = physics_lib.check(physics, "MjxPlant.physics")
         self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
         r = self.robot
-        self.mx = mjx.put_model(r.mj_model)
+        self.mx = mjx.put_model(r.mj_model)  # (JAX: estimation and IK; physics_step steps)
         self.est_consts = est_lib.EstimatorConsts.from_robot(r)
         self.ik_consts = ik_lib.ik_constants(r)
         m = r.mj_model
@@ -482,6 +483,7 @@ class MjxPlant:
         d.ctrl[:] = r.ctrl0
         mujoco.mj_forward(m, d)
         self.d0 = start_data(self.mx, m, d)
+        self.physics_step = physics_lib.loop_step(m, self.physics, self.mx, self.d0)
         self.layout = est_lib.contact_layout(r, self.mx, self.d0)
         self.qpos0 = np.asarray(r.qpos0)
         self.ctrl_qadr = np.asarray(r.qpos_adr)[np.argsort(np.asarray(r.actuator_id))]
@@ -501,12 +503,11 @@ class MjxPlant:
         return gait_params_for(self.robot, **overrides)
 
     def rollout_fn(self, config: MjxConfig = MjxConfig()):
-        from capjax._mjx import mjx
-
         from capjax.wholebody import ik as ik_lib
 
         config = config.for_robot(self.robot)
         mx, layout, ec, ikc = self.mx, self.layout, self.est_consts, self.ik_consts
+        physics_step = self.physics_step
         d0, q0 = self.d0, jnp.asarray(self.qpos0)
         ctrl_qadr = jnp.asarray(self.ctrl_qadr)
         ctrl_fall = jnp.asarray(self.ctrl_fall)
@@ -712,7 +713,7 @@ class MjxPlant:
                 d = d.replace(ctrl=ctrl.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
                 def phys(dd, _):
-                    return mjx.step(mx, dd), None
+                    return physics_step(dd), None
 
                 d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
                 # Measured and commanded torques, low-passed alike (COG reference, records).
