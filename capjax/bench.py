@@ -84,12 +84,13 @@ def bench_lipm(batch, duration=4.0, dt=0.005, repeats=3, devices=None) -> dict:
     return r
 
 
-def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solver=None) -> dict:
-    """Bare MJX physics of :func:`bare_rollout`: dict(compile_s, run_s, steps_per_s,
-    bytes_per_rollout)."""
+def bench_mjx_bare(robot_name, batch, n_steps=200, repeats=2, devices=None, solver=None,
+                   physics="jax") -> dict:
+    """Bare MJX physics of :func:`bare_rollout` on the ``physics`` backend: dict(compile_s,
+    run_s, steps_per_s, bytes_per_rollout)."""
     import jax
     from capjax import parallel
-    roll, batched = bare_rollout(robot_name, batch, n_steps, devices, solver)
+    roll, batched = bare_rollout(robot_name, batch, n_steps, devices, solver, physics)
     r = _time_compiled(jax.jit(roll), batched, repeats, parallel.batch_mesh(devices), batch)
     r["steps_per_s"] = batch * n_steps / r["run_s"]
     return r
@@ -112,14 +113,15 @@ bench_mjx_bare = _float32(bench_mjx_bare)
 
 
 def bench_mjx_closed(robot_name, batch, duration=1.0, repeats=2, devices=None, solver=None,
-                     **config) -> dict:
+                     physics="jax", **config) -> dict:
     """Controller + IK + MJX closed loop: ``batch`` rollouts of ``duration`` s pushed at
     mid-rollout (0-600 N, 0.1 s, random directions), sharded over ``devices``, through
     :func:`closed_loop_runner` (``solver``, ``config`` as there). dict(compile_s, setup_s,
     run_s, steps_per_s (physics steps), bytes_per_rollout)."""
     import jax
     from capjax import sweep
-    plant, cfg, runner = closed_loop_runner(robot_name, batch, duration, devices, solver, **config)
+    plant, cfg, runner = closed_loop_runner(robot_name, batch, duration, devices, solver, physics,
+                                            **config)
     args = closed_loop_args(plant, runner, batch, duration)
     with sweep._precision(cfg):
         jax.block_until_ready(runner.compiled(*args))
@@ -184,7 +186,7 @@ def bench_c_mujoco(robot_name, batch, n_steps=200, threads=None, solver=None) ->
 
 
 def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
-                chunk=None, progress: bool = False, **config) -> dict:
+                chunk=None, progress: bool = False, physics="jax", **config) -> dict:
     """Wall time of a full-body sweep of ``n_cells`` random pushes (direction, impulse
     0-38 N s, onset phase of the first right single support; 0.1 s; ``duration`` s
     rollouts), chunk chosen to fit the device (:func:`capjax.sweep.choose_chunk`) unless
@@ -193,7 +195,7 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
     before it starts and a progress bar over its chunks (it runs for minutes on a CPU)."""
     from capjax import sweep
     raw = {"name": "bench_sweep", "robot": robot_name, "plant": "mjx", "seed": 0,
-           "simulation": {"duration": float(duration), **config},
+           "simulation": {"duration": float(duration), "physics": physics, **config},
            "gait": {"step_time": 1.2, "ds_ratio": 0.2},
            "params": {"strategies": {"fall_mode": 0.0}},
            "push": {"duration": 0.1, "height": 1.0, "support": "right", "step": 0},
@@ -208,7 +210,7 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
               f"{devs[0].platform} device(s): about {_minutes(est['seconds'])} to run, plus "
               f"the plant setup and compile (30-120 s on a CPU) ...", flush=True)
     t0 = time.perf_counter()
-    sweep.mjx_plant(robot_name)  # the MJX model and its layout (cached per process)
+    sweep.mjx_plant(robot_name, None, physics)  # the MJX model and its layout (cached)
     t_setup = time.perf_counter() - t0
     if chunk is None:
         chunk, note = sweep.choose_chunk(spec.config, n_cells, devs)  # compiles on a GPU
@@ -274,8 +276,25 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "default, as in sweeps: nothing reads them; see SolverSettings.sensors)")
     ap.add_argument("--no-progress", action="store_true",
                     help="no progress bar over the timed sweep's chunks")
+    ap.add_argument("--physics", nargs="+", choices=["jax", "warp"], default=None,
+                    help="physics backends to time side by side (simulation.physics); "
+                         "default: jax and warp where MuJoCo Warp runs (warp-lang and an "
+                         "NVIDIA GPU), else jax alone")
     ap.add_argument("--ik-linsolve", choices=LINSOLVES, default="lapack",
                     help="how the closed loop's IK solves its LM steps (MjxConfig.ik_linsolve)")
+
+
+def _backends(args) -> list:
+    """The physics backends of this run (``--physics``; default: every one that runs here),
+    each checked (an error naming --physics where one cannot run)."""
+    from capjax import physics as physics_lib
+    if args.physics:
+        return [physics_lib.check(p, "--physics") for p in dict.fromkeys(args.physics)]
+    why = physics_lib.warp_missing()
+    if why is not None:
+        print(f"physics: jax only (warp skipped: {why})", flush=True)
+        return ["jax"]
+    return ["jax", "warp"]
 
 
 def _loop_config(args) -> dict:
@@ -352,23 +371,26 @@ def run(args) -> None:
         _profile(args, batches, devs)
         return
     duration = args.duration or 1.0
-    print(f"{'batch':>8} {'compile s':>10} {'run s':>8} {'steps/s':>14} {'KiB/rollout':>12}")
+    backends = _backends(args) if args.plant in ("mjx", "mjx-bare") else ["c"]
+    print(f"{'batch':>8} {'physics':>7} {'compile s':>10} {'run s':>8} {'steps/s':>14} "
+          f"{'KiB/rollout':>12}")
     for b in batches:
         if b == "fit":
             continue
         b = parallel.round_up(b, n_dev)
-        if args.plant == "mjx":
-            r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, _solver_of(args),
-                                 **_loop_config(args))
-        elif args.plant == "mjx-bare":
-            r = bench_mjx_bare(args.robot, b, _n_steps(args, duration), args.repeats, devs,
-                               _solver_of(args))
-        else:
-            r = dict(compile_s=0.0, bytes_per_rollout=float("nan"),
-                     **bench_c_mujoco(args.robot, b, _n_steps(args, duration), args.threads,
-                                        _solver_of(args)))
-        print(f"{b:>8} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} {r['steps_per_s']:>14,.0f} "
-              f"{r['bytes_per_rollout'] / 1024:>12.1f}", flush=True)
+        for physics in backends:
+            if args.plant == "mjx":
+                r = bench_mjx_closed(args.robot, b, duration, args.repeats, devs,
+                                     _solver_of(args), physics, **_loop_config(args))
+            elif args.plant == "mjx-bare":
+                r = bench_mjx_bare(args.robot, b, _n_steps(args, duration), args.repeats, devs,
+                                   _solver_of(args), physics)
+            else:
+                r = dict(compile_s=0.0, bytes_per_rollout=float("nan"),
+                         **bench_c_mujoco(args.robot, b, _n_steps(args, duration), args.threads,
+                                          _solver_of(args)))
+            print(f"{b:>8} {physics:>7} {r['compile_s']:>10.2f} {r['run_s']:>8.3f} "
+                  f"{r['steps_per_s']:>14,.0f} {r['bytes_per_rollout'] / 1024:>12.1f}", flush=True)
 
 
 def _profile(args, batches, devs):
@@ -429,8 +451,10 @@ def _all(args, batches, devs):
     print(f"MJX ({args.robot}, {duration:g} s rollouts = {n_steps} physics steps of "
           f"{plant.timestep * 1e3:g} ms; solver {_solver(plant)}); closed loop = controller + IK "
           f"+ MJX; loop/C = closed loop / C MuJoCo all cores")
-    head = (f"{'batch':>8} {'bare steps/s':>14} {'compile s':>10} {'loop steps/s':>14} "
-            f"{'compile s':>10} {'loop/bare':>10} {'loop/C':>8} {'KiB/rollout':>12}")
+    backends = _backends(args)
+    head = (f"{'batch':>8} {'physics':>7} {'bare steps/s':>14} {'compile s':>10} "
+            f"{'loop steps/s':>14} {'compile s':>10} {'loop/bare':>10} {'loop/C':>8} "
+            f"{'KiB/rollout':>12}")
     _stage(args, 2, n_stages, f"bare MJX and the closed loop at batch "
            f"{', '.join(map(str, batches))} (each batch compiles both: 30-120 s on a CPU, a "
            f"cached executable is reused)")
@@ -454,9 +478,13 @@ def _all(args, batches, devs):
         while True:
             b = parallel.round_up(b, n_dev)
             try:
-                bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs, solver)
-                loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver,
-                                        **_loop_config(args))
+                rows = []
+                for physics in backends:
+                    bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs, solver,
+                                          physics)
+                    loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver,
+                                            physics, **_loop_config(args))
+                    rows.append((physics, bare, loop))
                 break
             except Exception as e:  # noqa: BLE001
                 msg = str(e)
@@ -470,25 +498,31 @@ def _all(args, batches, devs):
                 print(f"{'fit':>8} retrying at {b}", flush=True)
         if bare is None:
             break
-        last_mem = loop["bytes_per_rollout"]
-        print(f"{b:>8} {bare['steps_per_s']:>14,.0f} {bare['compile_s']:>10.1f} "
-              f"{loop['steps_per_s']:>14,.0f} {loop['compile_s']:>10.1f} "
-              f"{loop['steps_per_s'] / bare['steps_per_s']:>10.2f} "
-              f"{loop['steps_per_s'] / c['steps_per_s']:>8.2f} {last_mem / 1024:>12.1f}",
-              flush=True)
+        last_mem = max(r[2]["bytes_per_rollout"] for r in rows)
+        for physics, bare, loop in rows:
+            print(f"{b:>8} {physics:>7} {bare['steps_per_s']:>14,.0f} {bare['compile_s']:>10.1f} "
+                  f"{loop['steps_per_s']:>14,.0f} {loop['compile_s']:>10.1f} "
+                  f"{loop['steps_per_s'] / bare['steps_per_s']:>10.2f} "
+                  f"{loop['steps_per_s'] / c['steps_per_s']:>8.2f} "
+                  f"{loop['bytes_per_rollout'] / 1024:>12.1f}", flush=True)
+        if len(rows) > 1:
+            j, w = rows[0][2]["steps_per_s"], rows[-1][2]["steps_per_s"]
+            print(f"{b:>8} closed loop {rows[-1][0]}/{rows[0][0]}: {w / j:.2f}", flush=True)
     _stage(args, 3, n_stages, "the LIPM plant")
     _lipm_table(argparse.Namespace(**{**vars(args), "duration": 4.0}),
                 [b for b in batches if b != "fit"] or [1024], devs)
     if args.sweep_cells > 0:
         _stage(args, 4, n_stages, f"a timed full-body sweep of {args.sweep_cells:,} pushes "
                f"(--sweep-cells N; 0 skips it)")
-        s = bench_sweep(args.robot, args.sweep_cells, args.sweep_duration, devs,
-                        progress=not getattr(args, "no_progress", False), **_loop_config(args))
-        print(f"full-body sweep of {s['n_cells']:,} pushes x {args.sweep_duration:g} s "
-              f"({args.robot}): wall {s['wall_s']:.1f} s = plant setup {s['setup_s']:.1f} s + "
-              f"compile {s['compile_s']:.1f} s + run {s['run_s']:.1f} s "
-              f"({s['cells_per_s']:,.1f} cells/s); {s['note']}; fell {s['n_fell']}, "
-              f"diverged {s['n_diverged']}", flush=True)
+        for physics in backends:
+            s = bench_sweep(args.robot, args.sweep_cells, args.sweep_duration, devs,
+                            progress=not getattr(args, "no_progress", False), physics=physics,
+                            **_loop_config(args))
+            print(f"full-body sweep of {s['n_cells']:,} pushes x {args.sweep_duration:g} s "
+                  f"({args.robot}, physics {physics}): wall {s['wall_s']:.1f} s = plant setup "
+                  f"{s['setup_s']:.1f} s + compile {s['compile_s']:.1f} s + run "
+                  f"{s['run_s']:.1f} s ({s['cells_per_s']:,.1f} cells/s); {s['note']}; fell "
+                  f"{s['n_fell']}, diverged {s['n_diverged']}", flush=True)
 
 
 def _solver(plant):

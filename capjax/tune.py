@@ -204,6 +204,10 @@ class Problem:
             raise ConfigError(f"mode = {self.mode!r}: allowed values are 'rev', 'fwd'")
         if s.plant == "mjx" and self.mode == "rev":
             raise ConfigError("plant 'mjx' admits forward-mode gradients only (mode = 'fwd')")
+        if s.plant == "mjx" and getattr(s.config, "physics", "jax") != "jax":
+            raise ConfigError(f"simulation.physics = {s.config.physics!r}: gradients need MJX's "
+                              f"JAX implementation (physics = \"jax\"); MuJoCo Warp does not "
+                              f"differentiate")
         self.devices = sw._devices(devices)
         grid = s.grid()
         self.n = grid.n_cells

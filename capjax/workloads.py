@@ -17,27 +17,43 @@ def lipm_pushes(n, seed=0):
                    height=f(np.ones(n)))
 
 
-def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
+def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None, physics="jax"):
     """``(roll, worlds)``: ``batch`` bare MJX worlds (no controller) holding the nominal
     posture under their position servos (joints perturbed by 0.01 rad so the worlds
-    differ), sharded over ``devices``, and ``roll(worlds)`` stepping them ``n_steps`` times."""
+    differ), sharded over ``devices``, and ``roll(worlds)`` stepping them ``n_steps`` times
+    on the ``physics`` backend (:mod:`capjax.physics`; MuJoCo Warp on one device)."""
     import jax
     import jax.numpy as jnp
     import mujoco
     from capjax._mjx import mjx
-    from capjax import parallel, robots
+    from capjax import parallel, physics as physics_lib, robots
+    physics_lib.check(physics)
     robot = robots.load_robot(robot_name, solver=solver)
     m = robot.mj_model
+    mesh = parallel.batch_mesh(devices)
+    rng = np.random.default_rng(0)
+    qpos = np.repeat(robot.qpos0[None], batch, 0)
+    qpos[:, 7:] += rng.normal(0, 0.01, (batch, m.nq - 7))
+    if physics == "warp":
+        if mesh.size != 1:
+            raise ValueError("bare_rollout(physics='warp') runs on one device (devices=1)")
+        mx = physics_lib.put_model(m, "warp")
+        dx = physics_lib.make_data(m, "warp", batch)
+        ctrl = jnp.asarray(robot.ctrl0, dx.ctrl.dtype)
+        batched = jax.vmap(lambda q: dx.replace(qpos=q, ctrl=ctrl))(jnp.asarray(qpos, dx.qpos.dtype))
+
+        def roll_warp(dxb):
+            def body(x, _):
+                return jax.vmap(lambda di: mjx.step(mx, di))(x), None
+            return jax.lax.scan(body, dxb, None, length=n_steps)[0]
+
+        return roll_warp, batched
     d = mujoco.MjData(m)
     d.qpos[:] = robot.qpos0
     d.ctrl[:] = robot.ctrl0
     mujoco.mj_forward(m, d)
     mx = mjx.put_model(m)
     dx = mjx.put_data(m, d)
-    mesh = parallel.batch_mesh(devices)
-    rng = np.random.default_rng(0)
-    qpos = np.repeat(robot.qpos0[None], batch, 0)
-    qpos[:, 7:] += rng.normal(0, 0.01, (batch, m.nq - 7))
     batched = jax.vmap(lambda q: dx.replace(qpos=q))(jnp.asarray(qpos, dx.qpos.dtype))
     batched = parallel.shard_batch(batched, mesh)
 
@@ -49,17 +65,18 @@ def bare_rollout(robot_name, batch, n_steps=200, devices=None, solver=None):
     return parallel.per_device(roll, mesh, (parallel.BATCHED,)), batched
 
 
-def closed_loop_runner(robot_name, batch, duration, devices=None, solver=None, **config):
+def closed_loop_runner(robot_name, batch, duration, devices=None, solver=None, physics="jax",
+                       **config):
     """``(plant, config, runner)``: the full-body closed loop of ``batch`` rollouts of
     ``duration`` s as the compiled :class:`capjax.sweep.Runner` a sweep uses (cached: a
     sweep of the same config and chunk size compiles nothing more). ``config`` overrides
     :class:`capjax.plants.mjx.MjxConfig` fields, ``solver`` the robot's
-    :class:`capjax.robots.SolverSettings` (None: its defaults)."""
+    :class:`capjax.robots.SolverSettings` (None: its defaults), ``physics`` the backend."""
     from capjax import sweep
     from capjax.plants import mjx as pm
-    plant = sweep.mjx_plant(robot_name, solver)
+    plant = sweep.mjx_plant(robot_name, solver, physics)
     cfg = sweep.MjxSweepConfig(robot=robot_name, mjx=pm.MjxConfig(duration=duration, **config),
-                               timestep=plant.timestep, solver=solver)
+                               timestep=plant.timestep, solver=solver, physics=physics)
     return plant, cfg, sweep.Runner(cfg, batch, devices)
 
 

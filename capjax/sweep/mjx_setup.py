@@ -25,8 +25,13 @@ class MjxSweepConfig:
     mjx: Any
     timestep: float
     solver: Any = None  # capjax.robots.SolverSettings; None: the robot's defaults
+    physics: str = "jax"  # capjax.physics.BACKENDS: MJX's JAX or Warp implementation
 
     def __post_init__(self):
+        from capjax import physics as physics_lib
+        if self.physics not in physics_lib.BACKENDS:  # (whether it runs here: mjx_plant)
+            raise ConfigError(f"simulation.physics = {self.physics!r} must be one of "
+                              f"{list(physics_lib.BACKENDS)}")
         # Settings left to the robot (None) are filled in here, so that equal settings
         # are one cache key however they were given, and results record the values used.
         object.__setattr__(self, "mjx", self.mjx.for_robot(_robot_model(self.robot)))
@@ -73,10 +78,15 @@ def _robot_model(name: str):
     return _ROBOTS[name]
 
 
-def mjx_plant(name: str, solver=None):
+def mjx_plant(name: str, solver=None, physics: str = "jax"):
     """The (cached) :class:`capjax.plants.mjx.MjxPlant` of robot ``name`` (float32), with
-    ``solver`` settings (default: :class:`capjax.robots.SolverSettings`)."""
+    ``solver`` settings (default: :class:`capjax.robots.SolverSettings`) and ``physics``
+    backend (``simulation.physics``: :mod:`capjax.physics`; an error naming the field
+    where it cannot run here)."""
+    from capjax import physics as physics_lib
+    physics_lib.check(physics, "simulation.physics")
     key = name if solver is None else (name, solver)
+    key = key if physics == "jax" else (key, physics)
     if key not in _MJX_PLANTS:
         import contextlib
         import io
@@ -90,7 +100,7 @@ def mjx_plant(name: str, solver=None):
             with contextlib.redirect_stdout(io.StringIO()):
                 import capjax._mjx  # noqa: F401
         with jax.enable_x64(False):
-            _MJX_PLANTS[key] = MjxPlant(name, solver=solver)
+            _MJX_PLANTS[key] = MjxPlant(name, solver=solver, physics=physics)
     return _MJX_PLANTS[key]
 
 
@@ -99,8 +109,12 @@ def _mjx_setup(robot: str, table):
     from capjax.plants.mjx import MjxConfig, controller_params_for, gait_params_for
     cfg_fields = {f.name: f for f in dataclasses.fields(MjxConfig)
                   if f.name not in ("record_trajectory", "am_probe")}
-    allowed = ("dt", "dtype", "fall_distance") + tuple(cfg_fields)
+    allowed = ("dt", "dtype", "fall_distance", "physics") + tuple(cfg_fields)
     sim = dict(_check_keys("simulation", table, allowed))
+    physics = sim.pop("physics", "jax")
+    if not isinstance(physics, str):
+        raise ConfigError(f"simulation.physics = {physics!r} must be a string: \"jax\" "
+                          f"(default) or \"warp\"")
     r = _robot_model(robot)
     ts = float(r.mj_model.opt.timestep)
     if "fall_distance" in sim:
@@ -131,7 +145,7 @@ def _mjx_setup(robot: str, table):
         if k in ("duration", "standing_time") and not kw[k] > 0:
             raise ConfigError(f"simulation.{k} = {kw[k]:g} s must be > 0")
     with _spec_names("MjxConfig."):
-        config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts)
+        config = MjxSweepConfig(robot=robot, mjx=MjxConfig(**kw), timestep=ts, physics=physics)
     return config, controller_params_for(r), gait_params_for(r)
 
 

@@ -126,7 +126,7 @@ def _batch_fn(config):
     import jax
     if not isinstance(config, MjxSweepConfig):
         return lambda p, g, q: _rollouts(p, g, q, config)
-    roll = mjx_plant(config.robot, config.solver).rollout_fn(config.mjx)
+    roll = mjx_plant(config.robot, config.solver, config.physics).rollout_fn(config.mjx)
 
     def fn(p, g, q):
         axes = jax.tree_util.tree_map(lambda _: 0, p)
