@@ -408,6 +408,18 @@ class LoopState:
     t_contact_change: jax.Array
 
 
+def _batched_as(ref, tree):
+    """``tree`` unchanged (an identity select per leaf), but batched wherever ``ref`` is.
+
+    Under ``vmap`` the rollout's scan carry starts mostly unbatched (the start state, the
+    zeros) and turns batched tick by tick; ``vmap``'s scan rule then batches the whole
+    tick again for every such change until the batched leaves stop changing (each pass
+    re-batching the IK's and MJX's loops inside it). A carry that enters batched takes one
+    pass: the rollout traced in 9 s instead of 22 s on a 2-core CPU."""
+    same = ref == ref  # (a batched bool; both branches are the leaf itself, NaN too)
+    return jax.tree_util.tree_map(lambda x: jnp.where(same, x, x), tree)
+
+
 def start_data(mx, m, d):
     """MJX Data of the C MuJoCo state ``d`` (after ``mj_forward``) with MJX's contact layout.
 
@@ -816,7 +828,8 @@ class MjxPlant:
                                touchdown=td_now, touchdown_error=td_err)
                 return (ls1, gs_next, rec1), out
 
-            (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,
+            carry0 = _batched_as(push.magnitude, (ls0, gs0, rec0))
+            (ls, _, rec), traj = jax.lax.scan(tick, carry0, None, length=n_ticks,
                                               unroll=config.scan_unroll)
             scc, scm, smm, sc, sm, n = ls.am_sums
             enough = n >= 25

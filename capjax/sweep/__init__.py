@@ -67,7 +67,12 @@ mass, COG height, sole, posture limit, ``t_min = 0.8`` s, foot width) with the s
 ``[params]``/``[gait]`` on top; ``[simulation]`` takes ``duration``, ``standing_time`` and
 the other :class:`capjax.plants.mjx.MjxConfig` fields; ``dt``, if given, must equal the
 robot's physics step (2 ms); it always runs in float32. Each robot's stabiliser settings
-come from its spec's ``[loop]`` table (robots/README.md).
+come from its spec's ``[loop]`` table (robots/README.md). ``physics`` picks the physics
+backend (:mod:`capjax.physics`): ``"jax"`` (default; MJX's JAX implementation, any device,
+the one gradients need) or ``"warp"`` (MJX's MuJoCo Warp implementation: an NVIDIA GPU and
+warp-lang, ``pip install 'mujoco-mjx[warp]'``; one device). Warp results agree with JAX's
+to float32 noise over a rollout, not bit for bit: a cell replayed with the other backend
+(``capjax render`` replays with JAX) can land on the other side of a boundary.
 
 Execution (:func:`run_sweep`): the grid is flattened to cells and cut into fixed-size
 chunks (a multiple of the device count), every chunk runs the same jitted, sharded batch
