@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# Issue 25's GPU figures: MuJoCo Warp against MJX's JAX physics, bare and in the closed loop.
+#
+# warp-lang's wheel (150 MB) is larger than one device call carries, so it travels in two
+# calls (studies/README.md, "MuJoCo Warp"): call 1 carries .whl/a (the first 60 MiB of
+# warp.so.xz) and copies it to /tmp/parts; call 2, at once (the machine stays warm 30 s),
+# carries .whl/b (the rest, warp-clang.so.xz, the other Python files of warp-lang and the
+# mujoco wheels) and runs this script:
+#   call 1: mkdir -p /tmp/parts && cp .whl/a/* /tmp/parts/
+#   call 2: bash studies/gpu_warp.sh [stage ...]     (default: bare loop)
+# Logs go to $OUT (or ./gpu_out).
+set -u
+OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
+export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
+S=/tmp/site; B=.whl/b
+if [ ! -f $S/warp/bin/warp.so ]; then
+  mkdir -p $S
+  cat /tmp/parts/warp.so.xz.aa $B/warp.so.xz.ab > /tmp/w.xz || exit 3
+  echo "$(cat $B/warp.so.xz.sha256)  /tmp/w.xz" | sha256sum -c || exit 3
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
+    --target $S $B/*.whl || exit 3
+  tar -xJf $B/warp_rest.tar.xz -C $S || exit 3
+  python3 - <<EOF || exit 3
+import lzma, shutil
+for a, b in (("/tmp/w.xz", "$S/warp/bin/warp.so"), ("$B/warp-clang.so.xz", "$S/warp/bin/warp-clang.so")):
+    with lzma.open(a) as f, open(b, "wb") as g:
+        shutil.copyfileobj(f, g)
+EOF
+fi
+export PYTHONPATH=$S:.
+log() { echo "== $(date +%T) $*" | tee -a "$OUT/log.txt"; }
+run() { local t=$1; shift; log "$*"; timeout "$t" "$@" 2>&1 | grep -v "^Module " | tee -a "$OUT/log.txt"; }
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
+for stage in "${@:-bare loop}"; do
+  case $stage in
+  bare)  # bare physics at 4,096-262,144 worlds, both backends in one process; agreement
+    run ${T_BARE:-170} python3 studies/bench_warp.py --batches 4096 16384 65536 262144 \
+        --steps 50 --repeats 1 --agree-steps 250 --json "$OUT/bare.json" ;;
+  loop)  # the closed loop on each backend (compile times too)
+    run ${T_LOOP:-150} python3 -m capjax bench --plant mjx --physics jax warp --batches 65536 \
+        --duration 0.25 --repeats 1 ;;
+  sweep)  # a fresh 10,000-push sweep on each backend
+    run ${T_SWEEP:-200} python3 -m capjax bench --plant all --physics jax warp --batches 16384 \
+        --duration 0.25 --repeats 1 --sweep-cells 10000 --no-progress ;;
+  parts)  # compile time per part of the closed loop
+    run ${T_PARTS:-150} python3 studies/compile_parts.py --batch 16384 ;;
+  esac
+done
+log done
