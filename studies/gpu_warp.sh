@@ -31,7 +31,8 @@ export PYTHONPATH=$S:.
 log() { echo "== $(date +%T) $*" | tee -a "$OUT/log.txt"; }
 run() { local t=$1; shift; log "$*"; timeout "$t" "$@" 2>&1 | grep -v "^Module " | tee -a "$OUT/log.txt"; }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee -a "$OUT/log.txt"
-for stage in "${@:-bare loop}"; do
+stages=("$@"); [ ${#stages[@]} -eq 0 ] && stages=(bare loop)
+for stage in "${stages[@]}"; do
   case $stage in
   bare)  # bare physics at 4,096-262,144 worlds, both backends in one process; agreement
     run ${T_BARE:-170} python3 studies/bench_warp.py --batches 4096 16384 65536 262144 \
