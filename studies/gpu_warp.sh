@@ -35,10 +35,10 @@ stages=("$@"); [ ${#stages[@]} -eq 0 ] && stages=(bare loop)
 for stage in "${stages[@]}"; do
   case $stage in
   bare)  # bare physics at 4,096-262,144 worlds, both backends in one process; agreement
-    run ${T_BARE:-170} python3 studies/bench_warp.py --batches 4096 16384 65536 262144 \
-        --steps 50 --repeats 1 --agree-steps 250 --json "$OUT/bare.json" ;;
+    run ${T_BARE:-160} python3 studies/bench_warp.py --batches 4096 16384 65536 262144 \
+        --steps 40 --repeats 1 --agree-steps 250 --json "$OUT/bare.json" ;;
   loop)  # the closed loop on each backend (compile times too)
-    run ${T_LOOP:-150} python3 -m capjax bench --plant mjx --physics jax warp --batches 65536 \
+    run ${T_LOOP:-140} python3 -m capjax bench --plant mjx --physics warp jax --batches 65536 \
         --duration 0.25 --repeats 1 ;;
   sweep)  # a fresh 10,000-push sweep on each backend
     run ${T_SWEEP:-200} python3 -m capjax bench --plant all --physics jax warp --batches 16384 \
