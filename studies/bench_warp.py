@@ -86,7 +86,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--robot", default="chidori")
-    ap.add_argument("--batches", nargs="+", type=int, default=[4096, 16384, 65536, 262144])
+    ap.add_argument("--batches", nargs="*", type=int, default=[4096, 16384, 65536, 262144])
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--agree-steps", type=int, default=250)

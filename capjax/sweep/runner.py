@@ -167,6 +167,10 @@ class Runner:
         self.plant = plant_of(config)
         self.fields = tuple(record_fields(self.plant))
         self.devices = _devices(devices)
+        if getattr(config, "physics", "jax") != "jax" and len(self.devices) > 1:
+            # (MuJoCo Warp's FFI call under shard_map over several GPUs is untested here)
+            raise ConfigError(f"simulation.physics = {config.physics!r} runs on one device; "
+                              f"{len(self.devices)} were given: pass --devices 1")
         if self.chunk % len(self.devices):
             raise ConfigError(f"chunk {chunk} is not a multiple of the device count "
                               f"{len(self.devices)}")
