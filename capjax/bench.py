@@ -9,7 +9,9 @@ the machine (``mujoco.rollout``, one thread per core) and the closed loop's mult
 it; the LIPM plant's controller steps per second; the largest batch that fits the device
 memory; and the wall time of a full-body push sweep (default 10,000 pushes of 4 s
 rollouts) with its setup, compile and run times. The single-plant modes
-(``--plant lipm|mjx|mjx-bare|c-mujoco``) print one of these tables alone.
+(``--plant lipm|mjx|mjx-bare|c-mujoco``) print one of these tables alone. Bare MJX, the
+closed loop and the sweep are timed on each physics backend of ``--physics`` (default:
+``jax`` and, where MuJoCo Warp runs, ``warp``; :mod:`capjax.physics`), one row each.
 
 Steps per second count physics steps (MJX, C MuJoCo) or controller ticks (LIPM):
 rollouts x steps / best run time of ``--repeats`` runs after a warm-up. On a CPU the batch

@@ -474,6 +474,9 @@ class MjxPlant:
 
     ``rollout_fn(config)`` returns a pure function ``(params, gait, push) -> (MjxRecord,
     trajectory or None)`` that is jit/vmap-compatible (single robot; vmap outside).
+    ``physics``: the backend of its physics step (:mod:`capjax.physics`; ``"jax"`` or, on
+    an NVIDIA GPU with warp-lang, ``"warp"``); estimation and IK use MJX's JAX model
+    ``mx`` either way.
     """
 
     def __init__(self, robot_name: str = "chidori", solver=None, physics: str = "jax"):
