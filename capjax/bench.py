@@ -212,7 +212,7 @@ def bench_sweep(robot_name="chidori", n_cells=10000, duration=4.0, devices=None,
               f"{devs[0].platform} device(s): about {_minutes(est['seconds'])} to run, plus "
               f"the plant setup and compile (30-120 s on a CPU) ...", flush=True)
     t0 = time.perf_counter()
-    sweep.mjx_plant(robot_name, None, physics)  # the MJX model and its layout (cached)
+    sweep.mjx_plant(robot_name, None, physics=physics)  # the MJX model and its layout (cached)
     t_setup = time.perf_counter() - t0
     if chunk is None:
         chunk, note = sweep.choose_chunk(spec.config, n_cells, devs)  # compiles on a GPU
@@ -290,7 +290,7 @@ def _backends(args) -> list:
     """The physics backends of this run (``--physics``; default: every one that runs here),
     each checked (an error naming --physics where one cannot run)."""
     from capjax import physics as physics_lib
-    if args.physics:
+    if getattr(args, "physics", None):
         return [physics_lib.check(p, "--physics") for p in dict.fromkeys(args.physics)]
     why = physics_lib.warp_missing()
     if why is not None:
@@ -483,9 +483,9 @@ def _all(args, batches, devs):
                 rows = []
                 for physics in backends:
                     bare = bench_mjx_bare(args.robot, b, n_steps, args.repeats, devs, solver,
-                                          physics)
+                                          physics=physics)
                     loop = bench_mjx_closed(args.robot, b, duration, args.repeats, devs, solver,
-                                            physics, **_loop_config(args))
+                                            physics=physics, **_loop_config(args))
                     rows.append((physics, bare, loop))
                 break
             except Exception as e:  # noqa: BLE001

@@ -24,7 +24,7 @@ def test_bench_all_prints_every_figure(capsys):
     assert "device: cpu" in out and "mujoco-mjx" in out
     m = re.search(r"C MuJoCo bare physics .*: ([\d,]+) steps/s", out)
     assert m and _num(m.group(1)) > 0
-    row = re.search(r"^\s+2\s+([\d,]+)\s+([\d.]+)\s+([\d,]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+"
+    row = re.search(r"^\s+2\s+jax\s+([\d,]+)\s+([\d.]+)\s+([\d,]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+"
                     r"([\d.]+)\s*$", out, re.M)
     assert row, out
     bare, _, loop, _, ratio, over_c, kib = (_num(g) for g in row.groups())
@@ -72,7 +72,7 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
                         lambda robot, solver=None: types.SimpleNamespace(timestep=0.002))
     monkeypatch.setattr(bench, "_solver", lambda plant: "stub")
     monkeypatch.setattr(bench, "bench_c_mujoco", lambda *a: dict(steps_per_s=1.0e5, threads=1))
-    monkeypatch.setattr(bench, "bench_mjx_bare", lambda *a: dict(steps_per_s=4.0e5, compile_s=1.0))
+    monkeypatch.setattr(bench, "bench_mjx_bare", lambda *a, **k: dict(steps_per_s=4.0e5, compile_s=1.0))
     monkeypatch.setattr(bench, "bench_mjx_closed", closed)
     monkeypatch.setattr(bench, "_fit_batch", lambda mem, devs, n: (1024, 2.0**30))
     monkeypatch.setattr(bench, "_lipm_table", lambda *a: None)
@@ -90,13 +90,15 @@ def test_fit_row_out_of_memory_is_retried_at_half_the_batch(monkeypatch, capsys)
     bench._all(args, ["fit"], [object()])
     out = capsys.readouterr().out
     assert ran == [1024, 512, 256]
-    assert configs == [{"ik_linsolve": "unrolled"}] * 3       # --ik-linsolve reaches the loop
-    assert swept == [(3, 2.0, {"ik_linsolve": "unrolled"})]   # ... and the timed sweep
+    # --ik-linsolve reaches the loop, and the timed sweep; jax alone where Warp cannot run
+    assert configs == [{"physics": "jax", "ik_linsolve": "unrolled"}] * 3
+    assert swept == [(3, 2.0, {"physics": "jax", "ik_linsolve": "unrolled"})]
+    assert "physics: jax only (warp skipped: " in out
     assert "largest batch that fits: 1024" in out and "retrying at 256" in out
     # each stage is announced before it compiles, in order (issue 20)
     stages = [out.index(f"bench [{k}/4] ") for k in (1, 2, 3, 4)]
     assert stages == sorted(stages) and "full-body sweep of 3 pushes" in out[stages[3]:]
-    assert re.search(r"^\s+256\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out
+    assert re.search(r"^\s+256\s+jax\s+400,000\s+1\.0\s+200,000\s+1\.0\s+0\.50\s+2\.00\s+4\.0\s*$", out, re.M), out
 
 
 _HLO = '''HloModule jit_roll
@@ -261,7 +263,8 @@ def test_bench_sweep_says_its_estimate_and_shows_progress(monkeypatch, capsys):
                           attrs=dict(compile_time_s=1.0, run_time_s=2.0, chunk=2))
 
     monkeypatch.setattr(sweep, "run_sweep", run)
-    monkeypatch.setattr(sweep, "mjx_plant", lambda robot, solver=None: types.SimpleNamespace())
+    monkeypatch.setattr(sweep, "mjx_plant",
+                        lambda robot, solver=None, physics="jax": types.SimpleNamespace())
     r = bench.bench_sweep("chidori", 3, 4.0, chunk=2, progress=True)
     out = capsys.readouterr().out
     assert seen == {"progress": True, "n": 3} and r["cells_per_s"] == 1.5
