@@ -415,7 +415,8 @@ def _batched_as(ref, tree):
     zeros) and turns batched tick by tick; ``vmap``'s scan rule then batches the whole
     tick again for every such change until the batched leaves stop changing (each pass
     re-batching the IK's and MJX's loops inside it). A carry that enters batched takes one
-    pass: the rollout traced in 9 s instead of 22 s on a 2-core CPU."""
+    pass (65 batching passes fell to 33; the vmapped rollout traced in 13.7 s instead of
+    21.6 s on a 2-core CPU)."""
     same = ref == ref  # (a batched bool; both branches are the leaf itself, NaN too)
     return jax.tree_util.tree_map(lambda x: jnp.where(same, x, x), tree)
 
