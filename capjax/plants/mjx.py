@@ -440,6 +440,19 @@ class LoopState:
     sense: perturb.SenseState  # delay lines of the estimate and the servo targets
 
 
+def _batched_as(ref, tree):
+    """``tree`` unchanged (an identity select per leaf), but batched wherever ``ref`` is.
+
+    Under ``vmap`` the rollout's scan carry starts mostly unbatched (the start state, the
+    zeros) and turns batched tick by tick; ``vmap``'s scan rule then batches the whole
+    tick again for every such change until the batched leaves stop changing (each pass
+    re-batching the IK's and MJX's loops inside it). A carry that enters batched takes one
+    pass (65 batching passes fell to 33; the vmapped rollout traced in 13.7 s instead of
+    21.6 s on a 2-core CPU)."""
+    same = ref == ref  # (a batched bool; both branches are the leaf itself, NaN too)
+    return jax.tree_util.tree_map(lambda x: jnp.where(same, x, x), tree)
+
+
 def start_data(mx, m, d):
     """MJX Data of the C MuJoCo state ``d`` (after ``mj_forward``) with MJX's contact layout.
 
@@ -494,18 +507,22 @@ class MjxPlant:
 
     ``rollout_fn(config)`` returns a pure function ``(params, gait, push) -> (MjxRecord,
     trajectory or None)`` that is jit/vmap-compatible (single robot; vmap outside).
+    ``physics``: the backend of its physics step (:mod:`capjax.physics`; ``"jax"`` or, on
+    an NVIDIA GPU with warp-lang, ``"warp"``); estimation and IK use MJX's JAX model
+    ``mx`` either way.
     """
 
-    def __init__(self, robot_name: str = "chidori", solver=None):
+    def __init__(self, robot_name: str = "chidori", solver=None, physics: str = "jax"):
         import mujoco
         from capjax._mjx import mjx
 
-        from capjax import robots
+        from capjax import physics as physics_lib, robots
         from capjax.wholebody import ik as ik_lib
 
+        self.physics = physics_lib.check(physics, "MjxPlant.physics")
         self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
         r = self.robot
-        self.mx = mjx.put_model(r.mj_model)
+        self.mx = mjx.put_model(r.mj_model)  # (JAX: estimation and IK; physics_step steps)
         self.model_index = perturb.ModelIndex.from_robot(r)
         self.est_consts = est_lib.EstimatorConsts.from_robot(r)
         self.ik_consts = ik_lib.ik_constants(r)
@@ -515,6 +532,7 @@ class MjxPlant:
         d.ctrl[:] = r.ctrl0
         mujoco.mj_forward(m, d)
         self.d0 = start_data(self.mx, m, d)
+        self.physics_step = physics_lib.loop_step(m, self.physics, self.mx, self.d0)
         self.layout = est_lib.contact_layout(r, self.mx, self.d0)
         self.qpos0 = np.asarray(r.qpos0)
         self.ctrl_qadr = np.asarray(r.qpos_adr)[np.argsort(np.asarray(r.actuator_id))]
@@ -540,6 +558,7 @@ class MjxPlant:
 
         config = config.for_robot(self.robot)
         mx, layout, ec, ikc = self.mx, self.layout, self.est_consts, self.ik_consts
+        physics_step = self.physics_step
         d0, q0 = self.d0, jnp.asarray(self.qpos0)
         ctrl_qadr = jnp.asarray(self.ctrl_qadr)
         ctrl_fall = jnp.asarray(self.ctrl_fall)
@@ -559,6 +578,9 @@ class MjxPlant:
             for x in (model, noise):
                 if x is not None:
                     x.validate()
+            if model is not None and self.physics != "jax":
+                raise ConfigError(f"model errors (ModelError) need physics = 'jax', not "
+                                  f"{self.physics!r}: MuJoCo Warp's model is not batched here")
             # (the simulated robot; the estimator and the IK keep the nominal ``mx``)
             mx_sim = mx if model is None else perturb.apply_model(mx, model, self.model_index)
             dtype = d0.qpos.dtype
@@ -761,7 +783,8 @@ class MjxPlant:
                 d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
                 def phys(dd, _):
-                    return mjx.step(mx_sim, dd), None
+                    # (the robot's model errors enter JAX's step; Warp's model is fixed)
+                    return (physics_step(dd) if model is None else mjx.step(mx_sim, dd)), None
 
                 d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
                 # Measured and commanded torques, low-passed alike (COG reference, records).
@@ -885,7 +908,8 @@ class MjxPlant:
                                com_sensed=e_ctl.com, ctrl_applied=ctrl_act)
                 return (ls1, gs_next, rec1), out
 
-            (ls, _, rec), traj = jax.lax.scan(tick, (ls0, gs0, rec0), None, length=n_ticks,
+            carry0 = _batched_as(push.magnitude, (ls0, gs0, rec0))
+            (ls, _, rec), traj = jax.lax.scan(tick, carry0, None, length=n_ticks,
                                               unroll=config.scan_unroll)
             scc, scm, smm, sc, sm, n = ls.am_sums
             enough = n >= 25

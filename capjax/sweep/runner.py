@@ -126,7 +126,7 @@ def _batch_fn(config):
     import jax
     if not isinstance(config, MjxSweepConfig):
         return lambda p, g, q: _rollouts(p, g, q, config)
-    roll = mjx_plant(config.robot, config.solver).rollout_fn(config.mjx)
+    roll = mjx_plant(config.robot, config.solver, config.physics).rollout_fn(config.mjx)
 
     def fn(p, g, q, model, noise):
         # (the robot's errors are batched like the parameters: one executable for any
@@ -168,6 +168,10 @@ class Runner:
         self.plant = plant_of(config)
         self.fields = tuple(record_fields(self.plant))
         self.devices = _devices(devices)
+        if getattr(config, "physics", "jax") != "jax" and len(self.devices) > 1:
+            # (MuJoCo Warp's FFI call under shard_map over several GPUs is untested here)
+            raise ConfigError(f"simulation.physics = {config.physics!r} runs on one device; "
+                              f"{len(self.devices)} were given: pass --devices 1")
         if self.chunk % len(self.devices):
             raise ConfigError(f"chunk {chunk} is not a multiple of the device count "
                               f"{len(self.devices)}")
