@@ -250,3 +250,42 @@ def test_a_replay_refuses_cells_with_robot_errors():
         render.spec_cell(load_spec(SPEC.split("[axes]")[0] + "[model]\nkp_scale = 0.8\n"
                                    "[axes]\ndirection = {values = [0.0]}\n"), 0)
     render.spec_cell(load_spec(SPEC.split("[axes]")[0] + "[axes]\ndirection = {values = [0.0]}\n"), 0)
+
+
+SWEEP = """
+plant = "mjx"
+[simulation]
+duration = 1.2
+[push]
+duration = 0.1
+onset = 1.05
+impulse = 10.0
+[axes]
+direction = {values = [0.0, 90.0]}
+"""
+
+
+def test_a_sweep_over_model_values_compiles_once_and_its_identity_cells_match():
+    """Two sweeps over different mass scales run in one compiled chunk program (the
+    runner's compile log grows by one); the identity cells agree with a sweep without
+    errors (the runner's other executable) to float32 rounding, the others differ."""
+    import capjax as cj
+    from capjax.sweep import runner
+    n0 = len(runner._COMPILE_LOG)  # noqa: SLF001
+    a = cj.run_sweep(cj.load_spec(SWEEP + 'model.mass_scale = {values = [1.0, 1.3]}\n'),
+                     chunk=4, progress=False)
+    b = cj.run_sweep(cj.load_spec(SWEEP + 'model.mass_scale = {values = [0.7, 1.0]}\n'),
+                     chunk=4, progress=False)
+    assert len(runner._COMPILE_LOG) == n0 + 1  # noqa: SLF001
+    plain = cj.run_sweep(cj.load_spec(SWEEP), chunk=4, progress=False)
+    assert len(runner._COMPILE_LOG) == n0 + 2  # noqa: SLF001 - (no errors: its own program)
+    # (ang_mom_max measured 1.1e-3 apart of 1.02 N m s: the largest momentum is the start's
+    # contact transient, where rounding weighs most)
+    for k, tol in (("forward_distance", 2e-4), ("zmp_error", 2e-4), ("ang_mom_max", 5e-3)):
+        ref = plain[k].values
+        for ds in (a, b):
+            np.testing.assert_allclose(ds[k].sel({"model.mass_scale": 1.0}).values, ref,
+                                       atol=tol, err_msg=k)
+    # (the 1.3 x heavier robot: +2.0 % measured, 19 times the identity cells' 0.11 %)
+    heavy = a["ang_mom_max"].sel({"model.mass_scale": 1.3}).values
+    assert np.abs(heavy / plain["ang_mom_max"].values - 1.0).max() > 0.01

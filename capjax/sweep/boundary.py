@@ -56,12 +56,13 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
         from capjax.parallel import round_up
         chunk = round_up(int(chunk), len(devs))
     elif chunk is None:
-        chunk, note = choose_chunk(spec.config, n, devs)
+        chunk, note = choose_chunk(spec.config, n, devs, errors=spec.boundary_has_errors)
         if progress:
             print(f"boundary: {note}", flush=True)
     else:
         chunk = effective_chunk(n, chunk, len(devs), spec.plant)
-    runner = Runner(spec.config, chunk, devs, announce=_is_writer())
+    runner = Runner(spec.config, chunk, devs, announce=_is_writer(),
+                    errors=spec.boundary_has_errors)
     t_setup, t_compile = _compile_times_since(t_call)
     if _is_writer():
         _report_compile(runner, spec, t_setup, t_compile)
@@ -74,7 +75,7 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
         for s in range(0, n, chunk):
             cells = np.arange(s, min(s + chunk, n))
             params, pushes = grid.inputs(cells, size[cells])
-            errors = grid.errors(cells) if spec.plant == "mjx" else None
+            errors = grid.errors(cells) if spec.boundary_has_errors else None
             handles.append((cells, runner.dispatch(params, spec.gait, pushes, errors)))
         for cells, h in handles:
             rec = runner.fetch(h)

@@ -115,7 +115,7 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
     progress = progress and writer
 
     def auto():
-        c, note = choose_chunk(spec.config, n, devs)
+        c, note = choose_chunk(spec.config, n, devs, errors=spec.has_errors)
         notes.append(note)
         return c
 
@@ -156,7 +156,8 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
 
     # (the compile lines print with or without the progress bar: minutes of silence
     # otherwise)
-    runner = (Runner(spec.config, round_up(chunk, len(devs)), devs, announce=writer)
+    runner = (Runner(spec.config, round_up(chunk, len(devs)), devs, announce=writer,
+                     errors=spec.has_errors)
               if todo else None)
     t_setup, t_compile = _compile_times_since(t_call)
     _sigint.check()  # a Ctrl-C during the compilation
@@ -203,7 +204,7 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
             cells = np.arange(k * chunk, min((k + 1) * chunk, n))
             params, pushes = grid.inputs(cells)
             handle = runner.dispatch(params, spec.gait, pushes,
-                                     grid.errors(cells) if spec.plant == "mjx" else None)
+                                     grid.errors(cells) if spec.has_errors else None)
             if pending is not None:
                 finish(*pending)
             pending = (k, cells, handle)

@@ -78,7 +78,8 @@ def device_memory(device) -> int | None:
 
 
 def choose_chunk(config, n_cells: int, devices=None, *, max_chunk: int | None = None,
-                 memory_limit: int | None = None, fraction: float = MEMORY_FRACTION):
+                 memory_limit: int | None = None, fraction: float = MEMORY_FRACTION,
+                 errors: bool = False):
     """Chunk size for a sweep with no ``--chunk``: ``(chunk, note)``.
 
     On a CPU (unless ``max_chunk`` or ``memory_limit`` is given): :func:`effective_chunk`'s
@@ -87,7 +88,8 @@ def choose_chunk(config, n_cells: int, devices=None, *, max_chunk: int | None = 
     (``memory_analysis`` of the sharded program, per device); if that takes more than
     ``fraction`` of ``memory_limit`` (default: the device's memory), the chunk is scaled
     down to fit and compiled again. The compiled executable is cached, so the sweep reuses
-    it. ``note`` says what was chosen and why.
+    it. ``note`` says what was chosen and why. ``errors``: the batch takes the robot's
+    errors (:class:`Runner`'s).
     """
     devs = _devices(devices)
     plant, n_dev = plant_of(config), len(devs)
@@ -102,7 +104,7 @@ def choose_chunk(config, n_cells: int, devices=None, *, max_chunk: int | None = 
     limit = memory_limit if memory_limit is not None else device_memory(devs[0])
     c = effective_chunk(n_cells, max_chunk or ACCEL_CHUNKS[plant], n_dev, plant)
     for _ in range(8):
-        need = Runner(config, c, devs).device_bytes
+        need = Runner(config, c, devs, errors=errors).device_bytes
         if limit is None or need is None or need <= fraction * limit or c <= n_dev:
             break
         c = effective_chunk(n_cells, max(n_dev, int(0.95 * c * fraction * limit / need)), n_dev,
@@ -120,20 +122,25 @@ def _rollouts(params, gait, pushes, config):
     return simulate_batch(params, gait, pushes, config, params_axes=axes)[0]
 
 
-def _batch_fn(config):
-    """The batched rollout ``(params, gait, pushes) -> Record`` of a plant config (every
-    params leaf and every push leaf batched, the gait shared)."""
+def _batch_fn(config, errors: bool = False):
+    """The batched rollout ``(params, gait, pushes[, model, noise]) -> Record`` of a plant
+    config (every params, push and error leaf batched, the gait shared; ``errors``: the
+    full-body rollout takes the robot's ModelError and SensorNoise batches)."""
     import jax
     if not isinstance(config, MjxSweepConfig):
         return lambda p, g, q: _rollouts(p, g, q, config)
     roll = mjx_plant(config.robot, config.solver).rollout_fn(config.mjx)
+    if not errors:  # (the loop without them: about 12 % faster on a CPU than identity errors)
+        def fn(p, g, q):
+            axes = jax.tree_util.tree_map(lambda _: 0, p)
+            return jax.vmap(lambda a, b: roll(a, g, b)[0], in_axes=(axes, 0))(p, q)
+        return fn
 
-    def fn(p, g, q, model, noise):
-        # (the robot's errors are batched like the parameters: one executable for any
-        # values, identity where the spec has none)
+    def fn_errors(p, g, q, model, noise):
+        # (batched like the parameters: one executable for any values)
         return jax.vmap(lambda a, b, c, e: roll(a, g, b, c, e)[0])(p, q, model, noise)
 
-    return fn
+    return fn_errors
 
 
 def _precision(config):
@@ -159,13 +166,18 @@ class Runner:
     its first forward pass; 0 for the LIPM or when cached).
     """
 
-    def __init__(self, config, chunk: int, devices=None, announce: bool = False):
+    def __init__(self, config, chunk: int, devices=None, announce: bool = False,
+                 errors: bool = False):
         import jax
         from jax.sharding import NamedSharding, PartitionSpec
 
         from capjax import parallel
         self.config, self.chunk = config, int(chunk)
         self.plant = plant_of(config)
+        if errors and self.plant != "mjx":
+            raise ConfigError("model and sensing errors need the full-body (mjx) plant")
+        #: whether chunks take the robot's errors (capjax.perturb; full body only)
+        self.errors = bool(errors)
         self.fields = tuple(record_fields(self.plant))
         self.devices = _devices(devices)
         if self.chunk % len(self.devices):
@@ -174,15 +186,16 @@ class Runner:
         self.mesh = parallel.batch_mesh(self.devices)
         self._replicated = NamedSharding(self.mesh, PartitionSpec())
         self.dtype = np.dtype(config.dtype)
-        key = (config, self.chunk, tuple(d.id for d in self.devices))
+        key = (config, self.chunk, tuple(d.id for d in self.devices), self.errors)
         self.compile_time = self.setup_time = 0.0
         if key not in _COMPILED:
             with _precision(config):
                 t0 = time.perf_counter()
                 specs = (parallel.BATCHED, parallel.SHARED, parallel.BATCHED)
-                if self.plant == "mjx":
+                if self.errors:
                     specs += (parallel.BATCHED, parallel.BATCHED)
-                fn = jax.jit(parallel.per_device(_batch_fn(config), self.mesh, specs))
+                fn = jax.jit(parallel.per_device(_batch_fn(config, self.errors), self.mesh,
+                                                 specs))
                 if self.plant == "mjx":
                     self.setup_time = time.perf_counter() - t0
                 p0 = _broadcast_params(ControllerParams(), self.chunk)
@@ -217,7 +230,7 @@ class Runner:
 
     def _errors(self, errors):
         """The (ModelError, SensorNoise) batch of a chunk: identity where None."""
-        if self.plant != "mjx":
+        if not self.errors:
             return None
         if errors is None:
             from capjax.perturb import ModelError, SensorNoise
@@ -250,8 +263,9 @@ class Runner:
         n = len(pushes.magnitude)
         if not 0 < n <= self.chunk:
             raise ValueError(f"{n} cells do not fit a chunk of {self.chunk}")
-        if errors is not None and self.plant != "mjx":
-            raise ConfigError("model and sensing errors need the full-body (mjx) plant")
+        if errors is not None and not self.errors:
+            raise ConfigError("this Runner was built without the robot's errors "
+                              "(Runner(..., errors=True))")
         pad = lambda x: np.concatenate([x, np.repeat(x[-1:], self.chunk - n)])
         params, pushes = jax.tree_util.tree_map(pad, (params, pushes))
         if errors is not None:

@@ -91,6 +91,22 @@ class SweepSpec:
     def grid(self) -> "Grid":
         return Grid(self, self.axes)
 
+    def _errors_in(self, axes) -> bool:
+        from capjax.perturb import ModelError, SensorNoise
+        return (any(a.kind in ("model", "sensing") for a in axes)
+                or self.model not in (None, ModelError())
+                or self.sensing not in (None, SensorNoise()))
+
+    @property
+    def has_errors(self) -> bool:
+        """Whether the sweep's cells have robot errors (``[model]``, ``[sensing]`` or their
+        axes): its rollouts then take them (capjax.perturb), in another executable."""
+        return self._errors_in(self.axes)
+
+    @property
+    def boundary_has_errors(self) -> bool:
+        return self.boundary is not None and self._errors_in(self.boundary.axes)
+
     def boundary_grid(self) -> "Grid":
         if self.boundary is None:
             raise ConfigError(f"spec {self.name!r} has no [boundary] table")
