@@ -129,6 +129,10 @@ def load_tune_spec(source: str | Path | Mapping[str, Any]) -> TuneSpec:
     if not isinstance(ptable, Mapping) or not ptable:
         raise ConfigError("tune.params must name at least one parameter, e.g. "
                           "\"stride_limits.forward\" = {low = 0.2, high = 0.5}")
+    if base.has_errors:  # (the tuner's rollouts take none: they would be silently dropped)
+        raise ConfigError("a tune spec's sweep has the robot's model or sensing errors "
+                          "([model], [sensing] or model.* / sensing.* axes): tuning against "
+                          "them is not supported yet (capjax.perturb)")
     paths = sw.param_paths()
     swept = {a.name for a in base.axes if a.kind == "param"}
     tuned = []

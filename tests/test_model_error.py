@@ -289,3 +289,12 @@ def test_a_sweep_over_model_values_compiles_once_and_its_identity_cells_match():
     # (the 1.3 x heavier robot: +2.0 % measured, 19 times the identity cells' 0.11 %)
     heavy = a["ang_mom_max"].sel({"model.mass_scale": 1.3}).values
     assert np.abs(heavy / plain["ang_mom_max"].values - 1.0).max() > 0.01
+
+
+def test_tuning_refuses_specs_with_robot_errors():
+    import capjax as cj
+    text = (SWEEP + 'model.mass_scale = {values = [1.0, 1.3]}\n[tune]\nsteps = 2\n'
+            '[tune.params]\n"stride_limits.forward" = {low = 0.2, high = 0.4}\n')
+    with pytest.raises(ConfigError, match="tuning against them is not supported yet"):
+        cj.load_tune_spec(text)
+    cj.load_tune_spec(text.replace('model.mass_scale = {values = [1.0, 1.3]}\n', ''))
