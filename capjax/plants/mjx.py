@@ -354,9 +354,9 @@ class MjxRecord(Record):
     against the commanded one (Eq. 34, M g dcmp),
     both low-passed alike (``am_filter``), pooled over the x and y axes and over the ticks
     where the momentum task is engaged (its blend above one half), balancing torque is
-    requested about that axis (Eq. 33's request above ``am_request_min``: not the
-    limiter's return to the reference posture), the command is above M g x 1 cm and no
-    sole's contact changed in the last ``IMPACT_WINDOW`` s (NaN if there are fewer than 25
+    requested about that axis (Eq. 33's request above ``am_request_min``, or an
+    ``am_probe`` pulse: not the limiter's return to the reference posture), the command is
+    above M g x 1 cm and no sole's contact changed in the last ``IMPACT_WINDOW`` s (NaN if there are fewer than 25
     such ticks).
     Contact timing: touchdown_error, the signed largest (by magnitude) difference between
     the swing sole's first measured contact (normal force above 5 % of the weight, after
@@ -815,10 +815,10 @@ class MjxPlant:
                 # contact changes (touchdown impacts are not the momentum control's torque).
                 changed = jnp.any(e.contact != ls.contact_prev)
                 t_change = jnp.where(changed, time, ls.t_contact_change)
-                # Per axis, only where balance torque is requested on that axis (Eq. 33): the
-                # limiter's return law on the other axis is posture regulation, not the
-                # momentum strategy (tau_y comes from the x request, tau_x from the y one).
-                requested = jnp.abs(cmd.dcmp_request[::-1]) > config.am_request_min
+                # Per axis, only where balancing torque is requested on that axis (Eq. 33) or
+                # probed: the limiter's return law on the other axis is posture regulation,
+                # not the momentum strategy (tau_y comes from the x request, tau_x from y).
+                requested = (jnp.abs(cmd.dcmp_request[::-1]) > config.am_request_min) | probing
                 use = ((jnp.abs(tau_cmd_f) > am_track_min) & requested & live & ~gs.fall_mode
                        & (s > 0.5) & (time - t_change > IMPACT_WINDOW))
                 c_, m_ = jnp.where(use, tau_cmd_f, 0.0), jnp.where(use, tau_meas_f, 0.0)
