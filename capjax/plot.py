@@ -334,7 +334,9 @@ def plot_region(ds: xr.Dataset, stem, title: str | None = None, formats=FORMATS,
     if lipm is not None:
         n_top = int(np.asarray(ltop.values).sum())
         fig.text(0.5, -0.08 - 0.035 * rows,
-                 f"{LIPM_LABEL}: {lipm.attrs.get('params_note', '')}; same gait and pushes"
+                 f"{LIPM_LABEL}: {lipm.attrs.get('params_note', '')}; same gait and pushes "
+                 "(the LIPM ignores the push height; its fall: capture point beyond "
+                 "fall_distance of the soles)"
                  + (f"; {n_top} of {ltop.size} LIPM values are the top of its "
                     f"{'grid' if lipm.attrs.get('source') == 'grid' else 'bisection range'} "
                     f"({lipm.attrs['size_max']:g} {units}): at least that" if n_top else ""),
