@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
+
+import numpy as np
 
 
 def main(argv=None) -> int:
@@ -32,10 +35,6 @@ def main(argv=None) -> int:
         os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={n}")
     import jax
 
-    import time
-
-    import numpy as np
-
     from capjax import bench, sweep, workloads
     dev = jax.devices()
     print(f"devices: {len(dev)} x {dev[0].platform} ({dev[0].device_kind}); robot {a.robot}; "
@@ -46,21 +45,21 @@ def main(argv=None) -> int:
         bare = bench.bench_mjx_bare(a.robot, b, n_steps=a.steps, repeats=a.repeats)
         # Both loops compiled first, then timed alternately (on a shared machine the load
         # drifts; interleaving keeps it the same for both), best of --repeats each.
-        with jax.enable_x64(False):
-            runs = {}
-            for name, cfg in (("on", {}), ("off", dict(momentum_task=False))):
-                plant, sweep_cfg, runner = workloads.closed_loop_runner(a.robot, b, a.duration, **cfg)
+        # (sweep._precision: float32, as the sweeps run the loop)
+        runs = {}
+        for name, cfg in (("on", {}), ("off", dict(momentum_task=False))):
+            plant, sweep_cfg, runner = workloads.closed_loop_runner(a.robot, b, a.duration, **cfg)
+            with sweep._precision(sweep_cfg):
                 args = workloads.closed_loop_args(plant, runner, b, a.duration)
+                jax.block_until_ready(runner.compiled(*args))
+            runs[name] = (runner, args, sweep_cfg, workloads.physics_steps(plant, sweep_cfg))
+        best = {k: np.inf for k in runs}
+        for _ in range(max(1, a.repeats)):
+            for k, (runner, args, sweep_cfg, _n) in runs.items():
                 with sweep._precision(sweep_cfg):
+                    t0 = time.perf_counter()
                     jax.block_until_ready(runner.compiled(*args))
-                runs[name] = (runner, args, sweep_cfg, workloads.physics_steps(plant, sweep_cfg))
-            best = {k: np.inf for k in runs}
-            for _ in range(max(1, a.repeats)):
-                for k, (runner, args, sweep_cfg, _n) in runs.items():
-                    with sweep._precision(sweep_cfg):
-                        t0 = time.perf_counter()
-                        jax.block_until_ready(runner.compiled(*args))
-                        best[k] = min(best[k], time.perf_counter() - t0)
+                    best[k] = min(best[k], time.perf_counter() - t0)
         s0 = bare["steps_per_s"]
         s1, s2 = (b * runs[k][3] / best[k] for k in ("on", "off"))
         c1, c2 = (runs[k][0].compile_time for k in ("on", "off"))

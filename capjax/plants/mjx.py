@@ -266,9 +266,10 @@ class MjxConfig:
         if self.ik_linsolve not in LINSOLVES:
             raise ConfigError(f"MjxConfig.ik_linsolve = {self.ik_linsolve!r} must be one of "
                               f"{list(LINSOLVES)}")
-        for k in ("force_diff_time", "ankle_damping_time", "am_filter", "swing_max_speed",
-                  "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time", "com_follow",
-                  "zmp_filter", "settle_distance"):
+        positive = ("force_diff_time", "ankle_damping_time", "am_filter", "swing_max_speed",
+                    "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time",
+                    "com_follow", "zmp_filter", "settle_distance")
+        for k in positive:
             v = getattr(self, k)
             if v is None and k in ROBOT_LOOP_DEFAULTS:
                 continue
@@ -284,8 +285,8 @@ class MjxConfig:
             raise ConfigError(f"MjxConfig.fall_tilt = {self.fall_tilt} must be in (0, pi] rad")
         for k in ROBOT_LOOP_DEFAULTS:
             v = getattr(self, k)
-            if k == "am_blend_out":
-                continue  # (> 0, checked above)
+            if k in positive:
+                continue  # (checked above)
             if v is not None and not (np.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
 
@@ -356,8 +357,8 @@ class MjxRecord(Record):
     where the momentum task is engaged (its blend above one half), balancing torque is
     requested about that axis (Eq. 33's request above ``am_request_min``, or an
     ``am_probe`` pulse: not the limiter's return to the reference posture), the command is
-    above M g x 1 cm and no sole's contact changed in the last ``IMPACT_WINDOW`` s (NaN if there are fewer than 25
-    such ticks).
+    above M g x 1 cm and no sole's contact changed in the last ``IMPACT_WINDOW`` s (NaN if
+    there are fewer than 25 such ticks).
     Contact timing: touchdown_error, the signed largest (by magnitude) difference between
     the swing sole's first measured contact (normal force above 5 % of the weight, after
     it had risen 5 mm off the floor) and the planned touchdown T_s of its step (s; > 0 late);

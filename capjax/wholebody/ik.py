@@ -86,7 +86,7 @@ _LAMBDA0 = 1e-6          # Sugihara's constant damping term
 ROW_LEFT_POS, ROW_LEFT_ROT = slice(0, 3), slice(3, 6)
 ROW_RIGHT_POS, ROW_RIGHT_ROT = slice(6, 9), slice(9, 12)
 ROW_COM, ROW_ROOT, ROW_MOMENTUM = slice(12, 15), slice(15, 18), slice(18, 21)
-_ROWS_TASK = 21
+_ROWS_TASK = ROW_MOMENTUM.stop
 
 
 # --------------------------------------------------------------------------------------
