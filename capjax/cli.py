@@ -188,6 +188,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output directory (default: results/<spec name>)")
     p.add_argument("--steps", type=int, default=None, metavar="N",
                    help="optimiser steps (default: tune.steps of SPEC)")
+    p.add_argument("--method", choices=("adam", "cmaes"), default=None,
+                   help="adam (gradient) or cmaes (the gradient-free baseline, objective "
+                        "'boundary' only; default: tune.method of SPEC)")
+    p.add_argument("--budget", type=int, default=None, metavar="ROLLOUTS",
+                   help="CMA-ES: stop at this many rollouts (default: tune.budget, else what "
+                        "the Adam run of --steps costs)")
     _add_override_options(p)
     p.add_argument("--devices", type=int, default=None, metavar="N",
                    help="shard the training batch over the first N devices (default: all)")
@@ -582,7 +588,8 @@ def cmd_tune(args) -> int:
     spec = tune.load_tune_spec(_overridden(sweep.read_spec(args.spec), args))
     out = args.out if args.out is not None else Path("results") / spec.name
     out.mkdir(parents=True, exist_ok=True)
-    n = spec.sweep.grid().n_cells
+    n = (tune.boundary_cells(spec) if spec.objective == "boundary"
+         else spec.sweep.grid().n_cells)
     steps = spec.steps if args.steps is None else args.steps
     names = ", ".join(t.path for t in spec.params)
     from capjax import parallel
@@ -590,7 +597,8 @@ def cmd_tune(args) -> int:
         print(f"tune {spec.name!r} ({spec.sweep.plant} plant, {spec.sweep.robot}): {names} over "
               f"{n} training pushes, {steps} steps -> {out}", flush=True)
     ds = tune.run_tune(spec, steps=args.steps, devices=args.devices,
-                       progress=not args.no_progress and parallel.is_writer())
+                       progress=not args.no_progress and parallel.is_writer(),
+                       method=args.method, budget=args.budget)
     if not parallel.is_writer():  # several hosts: process 0 writes and reports
         return 0
     (out / "spec.toml").write_text(spec.to_toml())
@@ -602,15 +610,22 @@ def cmd_tune(args) -> int:
     if not args.no_plots:
         written += plot.plot_tune(ds, out / "tune")
     a = ds.attrs
+    how = ("CMA-ES, no gradient" if a.get("method") == "cmaes"
+           else f"{a['gradient_mode']}-mode gradients")
     print(f"tune: compile {a['compile_time_s']:.1f} s, run {a['run_time_s']:.1f} s on "
-          f"{a['device']} ({a['gradient_mode']}-mode gradients)")
+          f"{a['device']} ({how}; {int(ds['rollouts'].values[-1])} rollouts)")
     i = int(np.nanargmin(ds["loss"].values))
     for k, v in best.items():
         print(f"  {k}: {float(ds['value'].values[0, list(best).index(k)]):.4g} -> {v:.4g} "
               f"{tune.sw.param_units(k)}")
-    print(f"  worst training margin {float(ds['margin_min'][0]):.3f} -> "
-          f"{float(ds['margin_min'][i]):.3f} m; falls {int(ds['n_fell'][0])} -> "
-          f"{int(ds['n_fell'][i])} of {a['n_pushes']}")
+    if "boundary_mean" in ds:
+        print(f"  recoverable impulse J* of the {a['n_pushes']} training cells: mean "
+              f"{float(ds['boundary_mean'][0]):.2f} -> {float(ds['boundary_mean'][i]):.2f} N s, "
+              f"smallest {float(ds['boundary_min'][0]):.2f} -> {float(ds['boundary_min'][i]):.2f} N s")
+    else:
+        print(f"  worst training margin {float(ds['margin_min'][0]):.3f} -> "
+              f"{float(ds['margin_min'][i]):.3f} m; falls {int(ds['n_fell'][0])} -> "
+              f"{int(ds['n_fell'][i])} of {a['n_pushes']}")
     if int(ds["skipped"].sum()):
         print(f"warning: {int(ds['skipped'].sum())} step(s) skipped (non-finite gradient)")
     _report(out, written)

@@ -713,15 +713,20 @@ def plot_tune(ds: xr.Dataset, stem, formats=FORMATS) -> list[Path]:
     it = ds["iteration"].values
     from matplotlib.ticker import MaxNLocator
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.4), constrained_layout=True)
+    bnd = "boundary_mean" in ds
+    worst = ("boundary_min", ":", "smallest training J*") if bnd else \
+        ("margin_min", ":", "worst training margin")
+    scale = 1.0 if bnd else 100.0
     for k, style, lab in (("loss", "-", "loss (cost - objective)"),
                           ("objective", "--", f"objective ({ds.attrs.get('objective', '')})"),
-                          ("margin_min", ":", "worst training margin")):
-        a.plot(it, 100 * ds[k].values, style, label=lab)
+                          worst):
+        a.plot(it, scale * ds[k].values, style, label=lab)
     a.axhline(0, color="0.6", lw=0.8)
-    a.set_xlabel("iteration")
-    a.set_ylabel("cm")
+    meth = ds.attrs.get("method", "adam")
+    a.set_xlabel("generation (CMA-ES, best so far)" if meth == "cmaes" else "iteration")
+    a.set_ylabel("N s" if bnd else "cm")
     a.set_title(f"{ds.attrs.get('title', 'tune')}: loss terms")
-    fell = ds["n_fell"].values
+    fell = ds["n_fell"].values if "n_fell" in ds else np.zeros(len(it))
     if fell.any():
         a2 = a.twinx()
         a2.step(it, fell, where="post", color="C3", alpha=0.5, lw=1)

@@ -35,6 +35,9 @@ class Record:
     lead_time: jax.Array = _field("s", "t_fall - t_detect (NaN unless both happened)")
     # (< 0: the detector's condition was violated at some tick, armed or not)
     margin: jax.Array = _field("m", "minimum capturability margin over single support")
+    margin_after_push: jax.Array = _field("m", "minimum capturability margin over single "
+                                          "support from the push onset on (what the push "
+                                          "did; margin also holds the gait before it)")
     # (in double support Eq. 17 grows without bound as T_d nears)
     zmp_saturation: jax.Array = _field("m", "largest ZMP projection distance in single support")
     step_shift: jax.Array = _field("m", "largest landing shift from the plan")
@@ -118,7 +121,8 @@ def initial_record_fields(dtype):
     nan = jnp.asarray(jnp.nan, dtype)
     zero = jnp.zeros((), dtype)
     return dict(fell=jnp.asarray(False), t_fall=nan, detected=jnp.asarray(False), t_detect=nan,
-                lead_time=nan, margin=jnp.asarray(MARGIN_UNSET, dtype), zmp_saturation=zero,
+                lead_time=nan, margin=jnp.asarray(MARGIN_UNSET, dtype),
+                margin_after_push=jnp.asarray(MARGIN_UNSET, dtype), zmp_saturation=zero,
                 step_shift=zero, time_shortened=zero, time_extended=zero, cmp_offset=zero,
                 am_request=zero, push_step=jnp.asarray(0, jnp.int32), shift_step1=zero,
                 shift_step2=zero, time_change_step1=zero, time_change_step2=zero,
@@ -158,6 +162,8 @@ def update_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, theta_
         t_detect=jnp.where(detect_now, time, rec.t_detect),
         lead_time=rec.lead_time,
         margin=upd(rec.margin, jnp.minimum(rec.margin, cmd.margin)),
+        margin_after_push=upd(rec.margin_after_push, jnp.where(
+            pushed, jnp.minimum(rec.margin_after_push, cmd.margin), rec.margin_after_push)),
         zmp_saturation=upd(rec.zmp_saturation, jnp.maximum(rec.zmp_saturation, sat)),
         step_shift=upd(rec.step_shift, jnp.maximum(rec.step_shift, _norm(cmd.target - cmd.nominal))),
         time_shortened=upd(rec.time_shortened, jnp.maximum(rec.time_shortened, -cmd.time_shift)),

@@ -24,7 +24,10 @@ def test_margin_has_finite_forward_mode_gradient_wrt_stride_limit():
 
         def margin(fwd, tmin):
             p = p0.replace(stride_limits=p0.stride_limits.replace(forward=fwd), t_min=tmin)
-            return roll(p, g, push)[0].margin
+            rec = roll(p, g, push)[0]
+            # the whole rollout's margin and the one after the push onset (the boundary
+            # objective's): here the push's single support sets both
+            return jnp.stack([rec.margin, rec.margin_after_push])
 
         x = (jnp.float32(0.35), jnp.float32(0.8))
         jvp = jax.jit(lambda a, b, da, db: jax.jvp(margin, (a, b), (da, db)))
@@ -35,5 +38,7 @@ def test_margin_has_finite_forward_mode_gradient_wrt_stride_limit():
         eps = 1e-3
         fd_fwd = (f(x[0] + eps, x[1]) - f(x[0] - eps, x[1])) / (2 * eps)
         fd_tmin = (f(x[0], x[1] + eps) - f(x[0], x[1] - eps)) / (2 * eps)
-    assert np.isfinite(d_fwd) and np.isfinite(d_tmin) and abs(float(d_fwd)) > 1e-3
-    np.testing.assert_allclose([d_fwd, d_tmin], [fd_fwd, fd_tmin], rtol=1e-2, atol=1e-4)
+    assert np.all(np.isfinite(d_fwd)) and np.all(np.isfinite(d_tmin))
+    assert np.all(np.abs(np.asarray(d_fwd)) > 1e-3)
+    np.testing.assert_allclose(np.stack([d_fwd, d_tmin]), np.stack([fd_fwd, fd_tmin]),
+                               rtol=1e-2, atol=1e-4)

@@ -148,3 +148,133 @@ def test_cli_tune(tmp_path, capsys):
     for f in ("tune.nc", "tuned.toml", "tune.png", "tune.pdf", "spec.toml"):
         assert (out / f).stat().st_size > 0, f
     assert cli.main(["tune", str(tmp_path / "missing.toml")]) == 2
+
+
+# ---- objective "boundary": the recoverable impulse J*, differentiated implicitly ----------
+
+BSPEC = """
+name = "tiny_boundary"
+robot = "chidori"
+plant = "lipm"
+[simulation]
+dt = 0.01
+duration = 3.0
+dtype = "float64"
+[push]
+duration = 0.1
+phase = 0.5
+[axes]
+direction = {values = [0.0, -90.0]}
+[tune]
+steps = 2
+objective = "boundary"
+learning_rate = 0.1
+popsize = 3
+[tune.boundary]
+low = 0.0
+high = 100.0
+iterations = 30
+[tune.params]
+"stride_limits.forward" = {low = 0.15, high = 0.5, cost = 2.0}
+"t_min" = {low = 0.3, high = 0.8}
+"""
+
+
+@pytest.fixture(scope="module")
+def bproblem():
+    return tune.Problem.cached(tune.load_tune_spec(BSPEC))
+
+
+def test_boundary_gradient_matches_finite_differences_of_the_bisected_boundary(bproblem):
+    """dJ*/dtheta = -(dm/dtheta) / (dm/dJ) at the bisected zero of the margin after the
+    push, against central differences of J* itself (30 halvings of 100 N s + a secant step:
+    J* to ~1e-7 N s), per cell and parameter; and d loss / d u against differences of the
+    loss (the mean over cells and the linear cost)."""
+    theta = np.array([0.35, 0.5])
+    J, flags, dJ, m = bproblem.boundaries(theta[None], grad=True)
+    assert not any(f.any() for f in flags.values())
+    assert np.all(np.abs(m) < 1e-6)                 # the secant step found the crossing
+    assert np.all((J > 5.0) & (J < 95.0))
+    assert np.abs(dJ).max() > 1.0                   # N s per m (or per s): not flat
+    for k, h in enumerate((1e-4, 1e-4)):
+        e = np.eye(2)[k] * h
+        fd = (bproblem.boundaries((theta + e)[None])[0][0]
+              - bproblem.boundaries((theta - e)[None])[0][0]) / (2 * h)
+        np.testing.assert_allclose(dJ[:, k], fd, rtol=2e-2, atol=2e-2)
+    u = bproblem.u0()
+    loss, g, aux = bproblem.loss_and_grad(u)
+    assert aux["objective"] == pytest.approx(float(J.mean()), rel=1e-9)
+    assert aux["cost"] == pytest.approx(2.0 * 0.35)
+    assert loss == pytest.approx(aux["cost"] - aux["objective"])
+    fd = [(bproblem.loss_and_grad(u + d)[0] - bproblem.loss_and_grad(u - d)[0]) / 2e-4
+          for d in np.eye(2) * 1e-4]
+    np.testing.assert_allclose(g, fd, rtol=2e-2, atol=2e-2)
+
+
+def test_boundary_softmin_reduce():
+    p = tune.Problem.cached(tune.load_tune_spec(BSPEC))
+    object.__setattr__(p.spec, "boundary", tune.BoundarySettings(reduce="softmin",
+                                                                 temperature=2.0))
+    try:
+        J = np.array([[10.0, 20.0, 14.0]])
+        val, w = p._reduce(J)
+        want = -2.0 * math.log(np.mean(np.exp(-J[0] / 2.0)))
+        assert val[0] == pytest.approx(want, rel=1e-12)
+        assert 10.0 - 1e-9 <= val[0] <= J.mean()
+        np.testing.assert_allclose(w.sum(), 1.0)
+        eps = 1e-6  # the weights are d softmin / d J*_c
+        fd = [(p._reduce(J + np.eye(3)[c] * eps)[0][0] - val[0]) / eps for c in range(3)]
+        np.testing.assert_allclose(w[0], fd, rtol=1e-4)
+    finally:
+        object.__setattr__(p.spec, "boundary", tune.load_tune_spec(BSPEC).boundary)
+
+
+def test_adam_and_cmaes_on_the_boundary_objective(tmp_path):
+    text = BSPEC.replace("iterations = 30", "iterations = 8")
+    spec = tune.load_tune_spec(text)
+    ds = tune.run_tune(spec, progress=False)
+    assert ds.attrs["method"] == "adam" and len(ds["iteration"]) == 3
+    assert ds["objective"].values[-1] > ds["objective"].values[0]    # a larger region
+    per_step = 2 * (8 + 1 + 2)
+    np.testing.assert_array_equal(ds["rollouts"].values, per_step * np.arange(1, 4))
+    assert ds["loss"].attrs["units"] == "N s"
+    budget = int(ds["rollouts"].values[-1])
+    cm = tune.run_tune(spec, method="cmaes", budget=budget, progress=False)
+    r = cm["rollouts"].values
+    assert r[-1] <= budget and np.all(np.diff(r) == 3 * 2 * 8) and len(r) >= 2
+    assert np.all(np.diff(cm["loss"].values) <= 0)                    # the best so far
+    assert np.all(np.isnan(cm["grad"].values))
+    lo, hi = cm["low"].values, cm["high"].values
+    assert np.all((cm["value"].values >= lo) & (cm["value"].values <= hi))
+    back = results.load_results(results.save_results(cm, tmp_path / "cm.nc"))
+    assert back.attrs["method"] == "cmaes"
+
+
+def _bedit(old, new):
+    assert old in BSPEC
+    return BSPEC.replace(old, new)
+
+
+@pytest.mark.parametrize("text,match", [
+    (_bedit('direction = {values = [0.0, -90.0]}',
+            'direction = {values = [0.0]}\nimpulse = {values = [10.0]}'),
+     "bisects the impulse"),
+    (_bedit("high = 100.0", "high = 0.0"), "0 <= low < high"),
+    (_bedit("iterations = 30", "iterations = 0"), r"must be in \[1, 40\]"),
+    (_bedit("iterations = 30", 'reduce = "max"'), "tune.boundary.reduce = 'max'"),
+    (_bedit("iterations = 30", "tol = 0.5"), "tol"),
+    (_bedit('objective = "boundary"', 'objective = "boundary"\nmargin = "late"'),
+     "tune.margin = 'late'"),
+    (_bedit('objective = "boundary"', 'objective = "mean"'), "only with tune.objective"),
+    (_bedit("popsize = 3", "popsize = 1"), "tune.popsize = 1 must be >= 2"),
+    (_bedit("popsize = 3", 'method = "bfgs"'), "tune.method = 'bfgs'"),
+    (_bedit("popsize = 3", "sigma = 2.0"), r"tune.sigma = 2.0 must be in \(0, 1\]"),
+])
+def test_bad_boundary_specs(text, match):
+    with pytest.raises(ConfigError, match=match):
+        tune.load_tune_spec(text)
+
+
+def test_cmaes_needs_the_boundary_objective(spec):
+    with pytest.raises(ConfigError, match="needs tune.objective"):
+        tune.run_tune(spec, method="cmaes", progress=False)

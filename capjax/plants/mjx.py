@@ -68,6 +68,7 @@ import numpy as np
 
 from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
 from capjax import perturb
+from capjax._math import safe_norm
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
 from capjax.push import push_force
@@ -313,7 +314,7 @@ def contact_slip(points, anchor):
     step began. A sole that rolls onto an edge keeps that edge's points in place (no slip);
     one that slides or spins moves them all.
     """
-    return jnp.min(jnp.linalg.norm(points - anchor, axis=-1))
+    return jnp.min(safe_norm(points - anchor))
 
 
 def controller_params_for(robot, **overrides) -> prm.ControllerParams:
@@ -402,7 +403,7 @@ def cp_outside_soles(cp, sole_xy, sole):
     half_y = jnp.maximum(sole.inner, sole.outer)
     lo = jnp.stack([jnp.min(sole_xy[:, 0]) - sole.rear, jnp.min(sole_xy[:, 1]) - half_y])
     hi = jnp.stack([jnp.max(sole_xy[:, 0]) + sole.front, jnp.max(sole_xy[:, 1]) + half_y])
-    return jnp.linalg.norm(jnp.maximum(jnp.maximum(lo - cp, cp - hi), 0.0))
+    return safe_norm(jnp.maximum(jnp.maximum(lo - cp, cp - hi), 0.0))
 
 
 @pytree_dataclass

@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from capjax._math import safe_norm
+
 from capjax._struct import pytree_dataclass
 
 #: s: the shortest rise to the apex the height reference is given (see swing_step).
@@ -85,7 +87,7 @@ def swing_step(state, target_xy, t, t_land, swing_height, dt, land_speed=0.0, xy
     # Horizontal: to the target by t_land - xy_lead; a target further than max_speed can
     # cover in that time gets the time it needs at that speed (it still lands on time).
     t_xy = jnp.maximum(remaining - xy_lead, 0.0)
-    dist = jnp.linalg.norm(target_xy - state.pos[:2])
+    dist = safe_norm(target_xy - state.pos[:2])
     t_xy = jnp.maximum(t_xy, jnp.minimum(1.875 * dist / max_speed, jnp.maximum(remaining, 0.0)))
     xy, vxy, axy = minjerk_advance(state.pos[:2], state.vel[:2], state.acc[:2], target_xy,
                                    t_xy, dt)

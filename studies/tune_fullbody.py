@@ -1,0 +1,135 @@
+"""Full-body gradient tuning against a gradient-free baseline, checked on held-out pushes.
+
+    python studies/tune_fullbody.py [--out results/tune_fullbody_study] [--gpu]
+
+1. Adam on ``studies/tune_fullbody.toml`` (objective "boundary": the mean recoverable
+   impulse J* of 8 training pushes, implicit gradients through MJX).
+2. CMA-ES (the ``cma`` package) on the same loss with the same budget of rollouts (a
+   forward-mode tangent counted as one rollout; wall time printed too).
+3. An ordinary full-body sweep (the default study's 16 directions x 16 impulses at mid
+   single support, phase 0.5: pushes the tuners never saw) with the default, the
+   Adam-tuned and the CMA-ES-tuned parameters: the largest recovered impulse per direction
+   (below the first fall) and the recovered cells.
+
+Writes tune_adam.nc / tune_cmaes.nc (histories), eval_<name>/results.nc, summary.json,
+history.png and region.png into --out. ``--gpu``: 8 directions x 3 phases of training,
+12 steps, 6 bisection halvings, 0.5 N s evaluation grid (a GPU's minutes); the default
+is the CPU size (about 25 min on a 2-core CPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+
+
+def _sweep(out: Path, params_toml: Path | None, gpu: bool) -> dict:
+    """The held-out sweep (the embedded default study, duration 3.5 s) -> region numbers."""
+    from capjax import results
+    cmd = [sys.executable, "-m", "capjax", "sweep", "--out", str(out), "--no-progress",
+           "--no-plots", "--force", "--set", "simulation.duration=3.5"]
+    if gpu:
+        cmd += ["--set", "axes.impulse={start = 0.0, stop = 40.0, num = 81}"]
+    if params_toml is not None:
+        cmd += ["--params", str(params_toml)]
+    subprocess.run(cmd, check=True)
+    ds = results.load_results(out / "results.nc")
+    b = results.boundary_from_grid(ds)
+    ok = (~ds["fell"].astype(bool)) & (~ds["diverged"].astype(bool))
+    return dict(region={f"{float(d):g}": float(v) for d, v in zip(b["direction"].values, b.values)},
+                region_mean=float(np.nanmean(b.values)), recovered=int(ok.sum()),
+                cells=int(ok.size))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("results/tune_fullbody_study"))
+    ap.add_argument("--gpu", action="store_true", help="the GPU-sized study")
+    ap.add_argument("--skip-eval", action="store_true", help="tune only")
+    a = ap.parse_args(argv)
+    from capjax import plot, results, sweep, tune
+    a.out.mkdir(parents=True, exist_ok=True)
+    raw = sweep.read_spec(HERE / "tune_fullbody.toml")
+    if a.gpu:
+        raw["axes"] = {"direction": {"start": -135.0, "stop": 180.0, "num": 8},
+                       "phase": {"values": [0.3, 0.5, 0.7]}}
+        raw["tune"].update(steps=12, popsize=8)
+        raw["tune"]["boundary"]["iterations"] = 6
+    spec = tune.load_tune_spec(raw)
+    summary: dict = {"spec": spec.to_toml()}
+    runs = {}
+    for method in ("adam", "cmaes"):
+        t0 = time.perf_counter()
+        budget = None if method == "adam" else int(runs["adam"]["rollouts"].values[-1])
+        ds = tune.run_tune(spec, method=method, budget=budget)
+        wall = time.perf_counter() - t0
+        results.save_results(ds, a.out / f"tune_{method}.nc")
+        best = tune.best_params(ds)
+        (a.out / f"tuned_{method}.toml").write_text(tune.params_toml(best))
+        i = int(np.nanargmin(ds["loss"].values))
+        summary[method] = dict(best=best, J_train_initial=float(ds["objective"][0]),
+                               J_train_best=float(ds["objective"][i]),
+                               rollouts=int(ds["rollouts"].values[-1]), wall_s=wall,
+                               compile_s=float(ds.attrs["compile_time_s"]),
+                               run_s=float(ds.attrs["run_time_s"]))
+        runs[method] = ds
+        print(f"{method}: J* mean {summary[method]['J_train_initial']:.2f} -> "
+              f"{summary[method]['J_train_best']:.2f} N s on the training cells, "
+              f"{summary[method]['rollouts']} rollouts, {wall:.0f} s "
+              f"(compile {summary[method]['compile_s']:.0f} s)", flush=True)
+        plot.plot_tune(ds, a.out / f"tune_{method}")
+    adam = runs["adam"]
+    n_steps = len(adam["iteration"]) - 1
+    per_step = summary["adam"]["run_s"] / max(n_steps, 1)
+    summary["adam"]["s_per_step"] = per_step
+    summary["adam"]["gradient_evals_per_s"] = 1.0 / per_step
+    if not a.skip_eval:
+        evals = {}
+        for name, toml in (("default", None), ("adam", a.out / "tuned_adam.toml"),
+                           ("cmaes", a.out / "tuned_cmaes.toml")):
+            evals[name] = _sweep(a.out / f"eval_{name}", toml, a.gpu)
+            print(f"held-out sweep, {name}: region mean {evals[name]['region_mean']:.2f} N s, "
+                  f"recovered {evals[name]['recovered']} of {evals[name]['cells']}", flush=True)
+        summary["held_out"] = evals
+        _figure(runs, evals, a.out / "region")
+    (a.out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+    print(json.dumps({k: v for k, v in summary.items() if k != "spec"}, indent=1, default=float))
+    return 0
+
+
+def _figure(runs, evals, stem):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig = plt.figure(figsize=(11, 4.5), constrained_layout=True)
+    ax = fig.add_subplot(1, 2, 1)
+    for name, ds in runs.items():
+        ax.plot(ds["rollouts"].values, ds["objective"].values, "o-", label=name)
+    ax.set_xlabel("rollouts (a forward-mode tangent counted as one)")
+    ax.set_ylabel("training objective: mean J* (N s)")
+    ax.set_title("tuning history (CMA-ES: best so far)")
+    ax.legend()
+    pax = fig.add_subplot(1, 2, 2, projection="polar")
+    for name, ev in evals.items():
+        d = np.deg2rad(np.array([float(k) for k in ev["region"]]))
+        r = np.array(list(ev["region"].values()))
+        o = np.argsort(d)
+        d, r = np.append(d[o], d[o][0]), np.append(r[o], r[o][0])
+        pax.plot(d, r, "o-", ms=3, label=f"{name}: {ev['recovered']} cells")
+    pax.set_title("held-out sweep: largest recovered impulse (N s)")
+    pax.legend(loc="lower left", bbox_to_anchor=(-0.25, -0.15), fontsize=8)
+    for ext in ("png",):
+        fig.savefig(f"{stem}.{ext}", dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
