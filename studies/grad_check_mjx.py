@@ -50,7 +50,9 @@ def main(argv=None) -> int:
     a.out.mkdir(parents=True, exist_ok=True)
     onset = 1.48
     dirs = np.array([0.0, 90.0, 180.0, -90.0, 0.0, 90.0, 180.0, -90.0])
-    imps = np.array([12.0, 8.0, 12.0, 8.0, 20.0, 16.0, 18.0, 12.0])   # N s, below the boundary
+    # N s: about 85 % of the default study's region and at its edge (where the landing is
+    # modified, so the stride limits and the CMP limit bind)
+    imps = np.array([20.0, 24.0, 18.0, 12.0, 22.0, 28.0, 20.0, 14.0])
     names = list(PARAMS)
     with jax.enable_x64(False):
         plant = pm.MjxPlant("chidori")
