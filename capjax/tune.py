@@ -34,7 +34,11 @@ at small scales; the bracket's slope is the one the bisection saw). J is the mea
 over the cells (``reduce = "mean"``) or their soft minimum (``"softmin"``, ``temperature``
 in N s), and the costs are in N s per unit. A cell whose bracket holds no crossing, or
 whose slope is not negative, keeps J* but contributes no gradient (counted). A rollout
-counts as a margin <= 0 when it diverged.
+counts as a margin <= 0 when it diverged. ``margin = "fall"`` (full body) bisects the
+physical outcome instead of the controller's margin: m = ``settle_distance - cp_outside``
+if the rollout recovered, ``-max(cp_outside, 1 cm)`` if it fell, so J* is the fall boundary
+an ordinary sweep measures (the controller's margin can be inflated by the very parameters
+that define it, t_min and the stride limits, without the robot recovering from more).
 
 Gradient-free baseline (``method = "cmaes"``, CMA-ES through the ``cma`` package): the
 same loss, one generation of the population evaluated in one batch, stopped at a budget
@@ -75,7 +79,7 @@ _TUNE_KEYS = ("steps", "learning_rate", "objective", "temperature", "params", "m
 _PARAM_KEYS = ("low", "high", "cost", "init")
 _BOUNDARY_KEYS = ("low", "high", "iterations", "reduce", "temperature")
 OBJECTIVES = ("softmin", "mean", "boundary")
-MARGINS = ("rollout", "after_push")
+MARGINS = ("rollout", "after_push", "fall")
 METHODS = ("adam", "cmaes")
 REDUCES = ("mean", "softmin")
 
@@ -181,9 +185,15 @@ def load_tune_spec(source: str | Path | Mapping[str, Any]) -> TuneSpec:
     train_axes = base.boundary.axes if objective == "boundary" else base.axes
     if not train_axes:
         raise ConfigError("a tune spec needs [axes]: the training pushes")
-    margin = table.get("margin", "rollout")
+    margin = table.get("margin", "after_push" if objective == "boundary" else "rollout")
     if margin not in MARGINS:
         raise ConfigError(f"tune.margin = {margin!r}: allowed values are {sw._fmt_allowed(MARGINS)}")
+    if margin == "fall" and (objective != "boundary" or raw.get("plant") != "mjx"):
+        raise ConfigError("tune.margin = \"fall\" (the physical outcome) needs tune.objective = "
+                          "\"boundary\" and plant = \"mjx\"")
+    if objective == "boundary" and margin == "rollout":
+        raise ConfigError("tune.margin = \"rollout\" holds the gait before the push: the "
+                          "boundary objective reads \"after_push\" or \"fall\"")
     bnd = None
     if objective == "boundary":
         bnd = _boundary_settings(table.get("boundary", {}))
@@ -488,9 +498,16 @@ class BoundaryProblem:
                 p = replace_path(p, parts, theta_rows[:, k])
             q = q.replace(magnitude=J * q.magnitude)
             rec = batch_fn(p, gait, q)
-            m = rec.margin_after_push
-            unset = m >= 0.5 * MARGIN_UNSET  # no single-support tick after the onset
-            m = jnp.where(unset, jnp.where(rec.fell, -1.0, 1.0), m)
+            if spec.margin == "fall":
+                # the physical outcome: > 0 recovered, by how far the measured capture point
+                # stays inside settle_distance of the soles; <= 0 fell
+                settle = s.config.mjx.settle_distance
+                m = jnp.where(rec.fell, -jnp.maximum(rec.cp_outside, 0.01),
+                              settle - rec.cp_outside)
+            else:
+                m = rec.margin_after_push
+                unset = m >= 0.5 * MARGIN_UNSET  # no single-support tick after the onset
+                m = jnp.where(unset, jnp.where(rec.fell, -1.0, 1.0), m)
             bad = rec.diverged | ~jnp.isfinite(m)
             return jnp.where(bad, -1.0, m), bad
 

@@ -54,6 +54,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/tune_fullbody_study"))
     ap.add_argument("--gpu", action="store_true", help="the GPU-sized study")
     ap.add_argument("--skip-eval", action="store_true", help="tune only")
+    ap.add_argument("--margin", choices=("after_push", "fall"), default="after_push",
+                    help="what J* is the zero of: the controller's margin after the push, or "
+                         "the physical outcome (tune.margin)")
+    ap.add_argument("--methods", nargs="+", choices=("adam", "cmaes"), default=["adam", "cmaes"])
+    ap.add_argument("--budget", type=int, default=None,
+                    help="CMA-ES rollouts (default: what the Adam run spent)")
     a = ap.parse_args(argv)
     from capjax import plot, results, sweep, tune
     a.out.mkdir(parents=True, exist_ok=True)
@@ -63,12 +69,15 @@ def main(argv=None) -> int:
                        "phase": {"values": [0.3, 0.5, 0.7]}}
         raw["tune"].update(steps=12, popsize=8)
         raw["tune"]["boundary"]["iterations"] = 6
+    raw["tune"]["margin"] = a.margin
     spec = tune.load_tune_spec(raw)
     summary: dict = {"spec": spec.to_toml()}
     runs = {}
-    for method in ("adam", "cmaes"):
+    for method in a.methods:
         t0 = time.perf_counter()
-        budget = None if method == "adam" else int(runs["adam"]["rollouts"].values[-1])
+        budget = a.budget
+        if method == "cmaes" and budget is None and "adam" in runs:
+            budget = int(runs["adam"]["rollouts"].values[-1])
         ds = tune.run_tune(spec, method=method, budget=budget)
         wall = time.perf_counter() - t0
         results.save_results(ds, a.out / f"tune_{method}.nc")
@@ -86,15 +95,15 @@ def main(argv=None) -> int:
               f"{summary[method]['rollouts']} rollouts, {wall:.0f} s "
               f"(compile {summary[method]['compile_s']:.0f} s)", flush=True)
         plot.plot_tune(ds, a.out / f"tune_{method}")
-    adam = runs["adam"]
-    n_steps = len(adam["iteration"]) - 1
-    per_step = summary["adam"]["run_s"] / max(n_steps, 1)
-    summary["adam"]["s_per_step"] = per_step
-    summary["adam"]["gradient_evals_per_s"] = 1.0 / per_step
+    if "adam" in runs:
+        n_steps = len(runs["adam"]["iteration"]) - 1
+        per_step = summary["adam"]["run_s"] / max(n_steps, 1)
+        summary["adam"]["s_per_step"] = per_step
+        summary["adam"]["gradient_evals_per_s"] = 1.0 / per_step
     if not a.skip_eval:
         evals = {}
-        for name, toml in (("default", None), ("adam", a.out / "tuned_adam.toml"),
-                           ("cmaes", a.out / "tuned_cmaes.toml")):
+        for name, toml in (("default", None),
+                           *((m, a.out / f"tuned_{m}.toml") for m in a.methods)):
             evals[name] = _sweep(a.out / f"eval_{name}", toml, a.gpu)
             print(f"held-out sweep, {name}: region mean {evals[name]['region_mean']:.2f} N s, "
                   f"recovered {evals[name]['recovered']} of {evals[name]['cells']}", flush=True)
