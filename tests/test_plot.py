@@ -26,6 +26,7 @@ def synthetic(axes, boundary=None, push=None):
         "t_fall": np.where(fell, 2.0, np.nan).astype(np.float32),
         "t_detect": np.where(imp > thr - 3.0, 1.5, np.nan).astype(np.float32),
         "margin": ((thr - imp) / 200.0).astype(np.float32),
+        "margin_after_push": ((thr - imp) / 200.0).astype(np.float32),
         "zmp_saturation": np.zeros(grid.shape, np.float32),
         "step_shift": np.clip((imp - 10.0) / 100.0, 0, 0.25).astype(np.float32),
         "time_shortened": np.clip((imp - 20.0) / 100.0, 0, 0.7).astype(np.float32),

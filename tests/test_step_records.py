@@ -56,3 +56,15 @@ def test_per_step_records_are_within_the_rollout_maxima(rec):
 def test_forward_push_requests_angular_momentum_only_when_pushed(rec):
     assert rec["am_request"][2] > 0.005
     assert rec["cmp_offset"][2] >= min(rec["am_request"][2], 0.05) - 1e-6
+
+
+def test_margin_after_push_is_the_minimum_from_the_onset_on(rec):
+    """margin_after_push leaves out the ticks before the onset, so it is never below the
+    whole rollout's margin; the pushed rollouts set the rollout's minimum themselves (their
+    margin after the push is the smaller), while the unpushed gait has the same value in
+    every step (on-the-spot walking), so the two agree there. (The 20 N s forward push
+    stays within the gait's own margin: 0.1166 against 0.1168 m.)"""
+    m, ma = rec["margin"], rec["margin_after_push"]
+    assert np.all(ma >= m - 1e-9)
+    np.testing.assert_allclose(ma, m, atol=1e-6)
+    assert ma[1] < m[0] - 0.1    # the side push cost margin (-0.060 m)
