@@ -60,7 +60,9 @@ values never enter a record or an aggregate.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -73,6 +75,7 @@ from capjax.errors import ConfigError
 from capjax.push import push_force
 from capjax.records import Record, initial_record_fields, update_record_fields
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
+from capjax.wholebody import ik as ik_lib
 from capjax.wholebody.ik import LINSOLVES
 
 
@@ -518,7 +521,6 @@ class MjxPlant:
         from capjax._mjx import mjx
 
         from capjax import physics as physics_lib, robots
-        from capjax.wholebody import ik as ik_lib
 
         self.physics = physics_lib.check(physics, "MjxPlant.physics")
         self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
@@ -553,25 +555,14 @@ class MjxPlant:
         return gait_params_for(self.robot, **overrides)
 
     def rollout_fn(self, config: MjxConfig = MjxConfig()):
-        from capjax._mjx import mjx
-
-        from capjax.wholebody import ik as ik_lib
-
         config = config.for_robot(self.robot)
-        mx, layout, ec, ikc = self.mx, self.layout, self.est_consts, self.ik_consts
-        physics_step = self.physics_step
-        d0, q0 = self.d0, jnp.asarray(self.qpos0)
-        ctrl_qadr = jnp.asarray(self.ctrl_qadr)
-        ctrl_fall = jnp.asarray(self.ctrl_fall)
-        torso, push_site = self.torso, self.push_site
+        # (arrays made here, once per rollout_fn, in the precision the caller set for it)
+        plant = _PlantArrays(q0=jnp.asarray(self.qpos0), ctrl_qadr=jnp.asarray(self.ctrl_qadr),
+                             ctrl_fall=jnp.asarray(self.ctrl_fall), sole0=jnp.asarray(self.sole0),
+                             eye3=jnp.eye(3))
         dt = self.timestep * config.decimation
         n_ticks = int(round(config.duration / dt))
-        com0 = self.com0
-        sole0 = jnp.asarray(self.sole0)
-        ident = jnp.eye(3)
-        weight = float(ec.weight)
-        # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
-        am_track_min = 0.01 * weight
+        weight = float(self.est_consts.weight)
 
         def rollout(params, gait, push, model=None, noise=None):
             params.validate(gait)
@@ -582,357 +573,676 @@ class MjxPlant:
             if model is not None and self.physics != "jax":
                 raise ConfigError(f"model errors (ModelError) need physics = 'jax', not "
                                   f"{self.physics!r}: MuJoCo Warp's model is not batched here")
-            # (the simulated robot; the estimator and the IK keep the nominal ``mx``)
-            mx_sim = mx if model is None else perturb.apply_model(mx, model, self.model_index)
-            dtype = d0.qpos.dtype
-            w = lipm.omega(params.com_height)
-            # Controller starts with its feet where the robot's soles are.
-            gs0 = gait_lib.initial_state(gait, config.standing_time, dtype)
-            gs0 = gs0.replace(feet=sole0[:, :2].astype(dtype),
-                              queue=gs0.queue - gs0.feet[1] + sole0[1, :2],
-                              target=sole0[1, :2].astype(dtype))
-            nan = jnp.asarray(jnp.nan, dtype)
-            zero = jnp.zeros((), dtype)
-            rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
-                             zmp_error=zero, slip=zero, forward_distance=zero,
-                             fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
-                             touchdown_error=zero, liftoff_delay=zero,
-                             touchdown_error_step1=nan, touchdown_error_step2=nan,
-                             slip_step1=zero, slip_step2=zero, cp_outside=zero,
-                             unsettled=jnp.asarray(False),
-                             fall_motion_completed=jnp.asarray(False))
-            pts0 = est_lib.estimate(mx, d0, ec, layout, w).sole_points
-            sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
-                                       correction=jnp.zeros(3))
-            no = jnp.asarray(False)
-            ls0 = LoopState(d=d0, q_ik=q0, swing=sw0, torso_rate_f=jnp.zeros(2, dtype),
-                            am_level=zero, l_ref=jnp.zeros(3, dtype), t_fall_mode=nan,
-                            ctrl_at_fall=d0.ctrl, support_anchor=pts0,
-                            com_ref=jnp.asarray(self.com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
-                            zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(self.com_xy0, dtype),
-                            zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0),
-                            force_dz=zero, ankle_phi=jnp.zeros(2, dtype),
-                            ankle_side=gs0.support,
-                            l_meas=jnp.zeros(3, dtype), tau_push=jnp.zeros(2, dtype),
-                            tau_meas_f=jnp.zeros(2, dtype),
-                            tau_cmd_f=jnp.zeros(2, dtype), am_sums=jnp.zeros(6, dtype),
-                            sw_lifted=no, td_done=~no, lift_done=~no,
-                            contact_prev=jnp.ones(2, bool), t_contact_change=zero,
-                            sense=perturb.init_sense(est_lib.estimate(mx, d0, ec, layout, w), d0.ctrl,
-                                                     config.sensing_delay, config.actuation_delay))
+            c = RolloutConsts(
+                params=params, gait=gait, push=push, model=model, noise=noise, mx=self.mx,
+                # (the simulated robot; the estimator and the IK keep the nominal ``mx``)
+                mx_sim=self.mx if model is None else perturb.apply_model(self.mx, model,
+                                                                         self.model_index),
+                physics_step=self.physics_step, est=self.est_consts, layout=self.layout,
+                ikc=self.ik_consts, model_index=self.model_index, plant=plant,
+                torso=self.torso, push_site=self.push_site, dt=dt,
+                omega=lipm.omega(params.com_height), com0=self.com0, weight=weight,
+                # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
+                am_track_min=0.01 * weight, dtype=self.d0.qpos.dtype)
+            carry0 = _batched_as(push.magnitude, initial_carry(config, c, self.d0, self.com_xy0))
 
-            def tick(carry, _):
-                ls, gs, rec = carry
-                d = ls.d
-                time = d.time
-                e_sim = est_lib.estimate(mx_sim, d, ec, layout, w)
-                e, sense1 = perturb.sense(e_sim, d, ls.sense, mx, self.model_index, model, noise,
-                                          jnp.round(time / dt).astype(jnp.int32), w, weight)
-                # Measured centroidal angular momentum (about the COM, world, N m s).
-                l_meas = (ik_lib.centroidal_momentum(mx, d, ikc) if config.momentum_task
-                          else jnp.zeros(3, dtype))
-                # Feet in contact are where the robot measures them (the swing foot's
-                # landing replaces the plan once it touches down).
-                sup = gs.support
-                feet = gs.feet.at[sup].set(e.sole_pos[sup, :2])
-                feet = jnp.where(gs.landed, e.sole_pos[:, :2], feet)
-                gs = gs.replace(feet=feet)
-                # The posture limiter and the detector's arming read the measured posture of
-                # the upper body that the momentum strategy rotates (torso tilt and rate), not
-                # a model integrated from the command (Sec. III-D.2, III-E). The rate is
-                # low-passed over am_filter: the torso's measured angular velocity carries the
-                # servos' vibration, which would toggle the limiter's braking.
-                rate_f = ls.torso_rate_f + (dt / config.am_filter) * (e.torso_rate - ls.torso_rate_f)
-                # (the swing foot's reference, which moves at a bounded speed: the landing
-                # is kept where it can get to in time)
-                reach = {} if config.swing_reach_speed <= 0.0 else dict(
-                    swing_foot=ls.swing.pos[:2],
-                    swing_speed=jnp.asarray(config.swing_reach_speed, dtype),
-                    swing_lead=jnp.asarray(config.swing_xy_lead, dtype))
-                obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=e.torso_tilt,
-                                      theta_dot=rate_f, **reach)
-                gs1, cmd = ctl.controller_step(params, gait, gs, obs, dt)
-                # COG reference: the LIPM (Eq. 1, 20) driven by the commanded CMP, pulled
-                # towards the measured COG with time constant ``com_follow`` so that pushes
-                # and modelling errors reach the pattern while the servos get a smooth path.
-                k = dt / config.com_follow
-                c_r = ls.com_ref + k * (e.com[:2] - ls.com_ref)
-                v_r = ls.com_vel_ref + k * (e.com_vel[:2] - ls.com_vel_ref)
-                # (bounded: touchdown impacts make the measured ZMP jump for a few ticks)
-                err = jnp.clip(ls.zmp_cmd_prev - e.zmp, -config.zmp_feedback_limit, config.zmp_feedback_limit)
-                err_f = ls.zmp_err_f + (dt / config.zmp_filter) * (err - ls.zmp_err_f)
-                err_f = jnp.where(gs.fall_mode, 0.0, err_f)
-                # The CMP that drives the reference is the one realised: the ZMP plus the
-                # measured torque about the COG (low-passed) while the momentum strategy is in
-                # use, not the commanded offset (a posture limit or a slow servo would
-                # otherwise move the COG reference by torque the body never produced).
-                # For IMPACT_WINDOW s after a sole's contact changes the measured rate is the
-                # impact's, and the previous command stands in for it.
-                s_prev = swing_lib.minjerk_blend(ls.am_level)
-                quiet = time - ls.t_contact_change > IMPACT_WINDOW
-                tau_real = jnp.where(quiet, ls.tau_meas_f, ls.tau_cmd_f)
-                if not config.momentum_task:
-                    tau_real = jnp.zeros_like(tau_real)
-                dcmp_real = s_prev * jnp.clip(
-                    jnp.stack([tau_real[1], -tau_real[0]]) / (params.mass * lipm.GRAVITY),
-                    -params.cmp_limit, params.cmp_limit)
-                c_xy, v_xy = lipm.propagate_com(c_r, v_r, cmd.zmp + dcmp_real + config.zmp_feedback * err_f,
-                                                dt, w)
-                com_ref = jnp.concatenate([c_xy, jnp.asarray(params.com_height, dtype)[None]])
-                # Swing foot (Sec. III-F): in single support towards the landing target.
-                swing_side = 1 - sup
-                in_ss = (~gs.landed) & (~gs.fall_mode)
-                sw = swing_lib.swing_step(ls.swing, cmd.target, gs.t, cmd.t_land,
-                                          config.swing_height, dt, config.land_speed,
-                                          config.swing_xy_lead, config.swing_max_speed)
-                rel_act = e.sole_pos[swing_side] - e.sole_pos[sup]
-                rel_ref = sw.pos - e.sole_pos[sup]
-                corr = swing_lib.swing_correction(ls.swing.correction, rel_act, rel_ref,
-                                                  config.swing_gain, dt)
-                corr = jnp.where(in_ss, corr, 0.0)
-                sw = sw.replace(correction=corr)
-                # In double support the reference waits on the foot that lifts off next
-                # (the current support foot); in fall mode on the swing foot.
-                rest_side = jnp.where(gs.landed, sup, swing_side)
-                sw_rest = swing_lib.SwingState(pos=e.sole_pos[rest_side].at[2].set(0.0),
-                                               vel=jnp.zeros(3), acc=jnp.zeros(3),
-                                               correction=jnp.zeros(3))
-                sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
-                swing_target = sw.pos - corr
-                sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
-                # In double support both feet are held where they were when it began (the
-                # landed foot where its swing reference ended): a foot carrying little load
-                # would drift with the body if targeted at its own measured position (a
-                # heavy robot slid its landed foot by 10 cm that way).
-                ss_targets = sole_targets.at[swing_side].set(swing_target)
-                land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
-                # A landed foot that has not found the floor yet (late touchdown) keeps
-                # descending at the landing speed, at most 2 cm below the floor plane.
-                sink = gs.landed & ~gs.fall_mode & ~e.contact[swing_side]
-                z_land = land_pos[swing_side, 2]
-                z_sunk = jnp.maximum(z_land - config.land_speed * dt, -swing_lib.Z_FLOOR_DEPTH)
-                land_pos = land_pos.at[swing_side, 2].set(jnp.where(sink, z_sunk, z_land))
-                sole_targets = jnp.where(in_ss, ss_targets,
-                                         jnp.where(gs.fall_mode, sole_targets, land_pos))
-                # Foot force difference control: each sole's share of the weight follows
-                # the generated ZMP (its position between the soles in double support).
-                share = stab_lib.left_share(cmd.zmp, e.sole_pos[:, :2], gs.landed, sup)
-                dz = stab_lib.force_difference_step(ls.force_dz, e.sole_force, share, weight,
-                                                    config.force_diff_gain, config.force_diff_time,
-                                                    config.force_diff_limit, dt)
-                dz = jnp.where(gs.fall_mode, 0.0, dz)
-                sole_targets = sole_targets.at[:, 2].add(jnp.stack([0.5 * dz, -0.5 * dz]))
-                # Ankle damping control in single support: tilt the support sole's target
-                # (pitch about y, roll about x) so that its measured ZMP follows the command;
-                # in double support the tilt decays, and each new support foot starts flat.
-                phi0 = jnp.where(sup == ls.ankle_side, ls.ankle_phi, 0.0)
-                phi = stab_lib.ankle_damping_step(phi0, cmd.zmp, e.zmp,
-                                                  jnp.where(in_ss, config.ankle_damping_gain, 0.0),
-                                                  config.ankle_damping_time,
-                                                  config.ankle_damping_limit, dt)
-                sole_rot = jnp.stack([ident, ident]).at[sup].set(
-                    jnp.where(gs.fall_mode, ident, stab_lib.sole_tilt(phi)))
-                # Angular momentum (Eq. 35): the reference integrates the commanded torque and
-                # is pulled to the measured momentum (time constant am_follow), so what the
-                # servos did not realise does not pile up in it. The IK weight is high while
-                # balancing torque is asked for (not for the limiter's return to the
-                # reference posture: the root task does that), blended by minimum jerk.
-                tau = momentum.torque_about_com(cmd.dcmp, params.mass)
-                probing = jnp.asarray(False)
-                for t0_, t1_, tx_, ty_ in config.am_probe:
-                    on_ = (time >= t0_) & (time < t1_)
-                    tau = tau + jnp.where(on_, jnp.asarray([tx_, ty_], tau.dtype), 0.0)
-                    probing = probing | on_
-                l_ref = (ls.l_ref + jnp.concatenate([tau, jnp.zeros(1)]) * dt
-                         + (dt / config.am_follow) * (l_meas - ls.l_ref))
-                want = (jnp.max(jnp.abs(cmd.dcmp_request)) > config.am_request_min) | probing
-                rate = jnp.where(want, dt / config.am_blend_in, -dt / config.am_blend_out)
-                level = jnp.clip(ls.am_level + rate, 0.0, 1.0)
-                s = swing_lib.minjerk_blend(level)
-                w_am = config.am_weight_off + (config.am_weight_on - config.am_weight_off) * s
-                w0 = ik_lib.default_weights(com=config.ik_com_weight)
-                w_root = w0.root + (config.am_root_weight - w0.root) * s
-                l_ik = l_ref + config.am_lead * jnp.concatenate([ls.tau_cmd_f, jnp.zeros(1, dtype)])
-                targets = ik_lib.IKTargets(sole_pos=sole_targets, sole_rot=sole_rot,
-                                           com=com_ref, root_rot=ident, ang_mom=l_ik, dt=dt,
-                                           q_ref=q0)
-                weights = w0.replace(ang_mom=w_am, root=w_root)
-                q_new, info = ik_lib.ik_step(mx, ikc, ls.q_ik, targets, weights,
-                                             config.ik_iterations, params.theta_lim,
-                                             linsolve=config.ik_linsolve,
-                                             report=config.record_trajectory,
-                                             momentum=config.momentum_task)
-                ctrl_walk = q_new[ctrl_qadr]
-                # Fall motion: minimum-jerk to the fall posture over fall_motion_time.
-                entering = gs1.fall_mode & ~gs.fall_mode
-                t_fm = jnp.where(entering, time, ls.t_fall_mode)
-                ctrl_fall_start = jnp.where(entering, d.ctrl, ls.ctrl_at_fall)
-                blend = swing_lib.minjerk_blend((time - t_fm) / config.fall_motion_time)
-                ctrl_f = ctrl_fall_start + (ctrl_fall - ctrl_fall_start) * blend
-                ctrl = jnp.where(gs1.fall_mode, ctrl_f, ctrl_walk)
-                # Push on the torso at the requested height.
-                f_xy = push_force(push, time, dt)
-                f = jnp.concatenate([f_xy, jnp.zeros(1)])
-                p_app = d.site_xpos[push_site].at[2].set(push.height)
-                torque = jnp.cross(p_app - d.xipos[torso], f)
-                # (the push's torque about the whole-body COG, which the next tick takes out
-                # of the measured dL/dt: what is left is the contact forces' torque, the one
-                # the CMP commands, as foot force sensors would measure it)
-                tau_push = jnp.cross(p_app - e.com, f)[:2]
-                xfrc = jnp.zeros_like(d.xfrc_applied).at[torso].set(jnp.concatenate([f, torque]))
-                ctrl_act, sense1 = perturb.delay_ctrl(ctrl, sense1)
-                d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
+            def step(carry, _):
+                return tick(config, c, *carry)
 
-                def phys(dd, _):
-                    # (the robot's model errors enter JAX's step; Warp's model is fixed)
-                    return (physics_step(dd) if model is None else mjx.step(mx_sim, dd)), None
-
-                d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
-                # Measured and commanded torques, low-passed alike (COG reference, records).
-                a_f = dt / config.am_filter
-                tau_grf = (l_meas - ls.l_meas)[:2] / dt - ls.tau_push
-                tau_meas_f = ls.tau_meas_f + a_f * (tau_grf - ls.tau_meas_f)
-                tau_cmd_f = ls.tau_cmd_f + a_f * (tau - ls.tau_cmd_f)
-                # Records.
-                e_ctl, e = e, e_sim  # (records: the simulated robot, not what was sensed)
-                live = ~(rec.fell | rec.diverged)
-                finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
-                tilted = jnp.max(jnp.abs(e.torso_tilt)) > config.fall_tilt
-                fell_now = live & (e.fall_contact | (e.com[2] < config.fall_com_ratio * com0)
-                                   | tilted)
-                sane = finite & physical_state(e.com_vel, e.com[2], d1.qvel, com0)
-                # (after a fall as well: the physics goes on, and its records must stay true)
-                diverged_now = ~rec.diverged & ~sane
-                # Unlike the LIPM, the physics goes on after a fall (the fall motion and the
-                # landing on the floor are part of the result); only the records stop.
-                keep = finite
-                d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(keep, a, b), d1, d)
-                in_ss_meas = (~gs.landed) & (~gs.fall_mode)
-                zerr = jnp.sum((e.zmp - cmd.zmp) ** 2)
-                anchor = jnp.where(gs1.steps != gs.steps, e.sole_points, ls.support_anchor)
-                slip_now = contact_slip(e.sole_points[sup], ls.support_anchor[sup])
-                slip_now = jnp.where(in_ss_meas & (time > config.standing_time), slip_now, 0.0)
-                # AM tracking sums (pooled x/y): ticks where the command is in use, away from
-                # contact changes (touchdown impacts are not the momentum control's torque).
-                changed = jnp.any(e.contact != ls.contact_prev)
-                t_change = jnp.where(changed, time, ls.t_contact_change)
-                # Per axis, only where balancing torque is requested on that axis (Eq. 33) or
-                # probed: the limiter's return law on the other axis is posture regulation,
-                # not the momentum strategy (tau_y comes from the x request, tau_x from y).
-                requested = (jnp.abs(cmd.dcmp_request[::-1]) > config.am_request_min) | probing
-                use = ((jnp.abs(tau_cmd_f) > am_track_min) & requested & live & ~gs.fall_mode
-                       & (s > 0.5) & (time - t_change > IMPACT_WINDOW))
-                c_, m_ = jnp.where(use, tau_cmd_f, 0.0), jnp.where(use, tau_meas_f, 0.0)
-                am_sums = ls.am_sums + jnp.stack([c_ @ c_, c_ @ m_, m_ @ m_, jnp.sum(c_),
-                                                  jnp.sum(m_), jnp.sum(use.astype(dtype))])
-                # Contact timing: the swing sole's first contact after it left the floor
-                # against the planned touchdown; the old support's unloading after T_d.
-                walking = live & ~gs.fall_mode & (time > config.standing_time)
-                c_sw = e.contact[swing_side]
-                # (lifted: the sole rose 5 mm; a sole unloading for a tick at lift-off is not
-                # a swing and its reloading no touchdown)
-                lifted = ls.sw_lifted | (~c_sw & (e.sole_pos[swing_side, 2] > 0.005))
-                td_now = walking & lifted & ~ls.td_done & c_sw
-                td_err = gs.t - cmd.t_land
-                lift_now = walking & ~ls.lift_done & ~c_sw
-                new_step = gs1.steps != gs.steps
-
-                def upd(old, new):
-                    return jnp.where(live, new, old)
-
-                base = update_record_fields(rec, cmd, live=live, fell_now=fell_now,
-                                            diverged_now=diverged_now, time=time,
-                                            theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps,
-                                            step_index=gs.steps, onset=push.onset)
-                # (steps counted from the push as the shift_step records: k = 0 the first)
-                k_push = gs.steps - base["push_step"]
-                after = time >= push.onset
-
-                def td_step(old, j):
-                    return jnp.where(after & (k_push == j) & td_now & jnp.isnan(old), td_err, old)
-
-                def slip_step(old, j):
-                    return upd(old, jnp.where(after & (k_push == j), jnp.maximum(old, slip_now), old))
-
-                rec1 = MjxRecord(
-                    **base,
-                    t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
-                    detect_to_touch=rec.detect_to_touch,
-                    zmp_error=rec.zmp_error,
-                    slip=upd(rec.slip, jnp.maximum(rec.slip, slip_now)),
-                    forward_distance=upd(rec.forward_distance, e.com[0]),
-                    fall_posture_error=jnp.max(jnp.abs(d_next.qpos[ctrl_qadr] - ctrl_fall)),
-                    ang_mom_max=upd(rec.ang_mom_max, jnp.maximum(rec.ang_mom_max,
-                                                                 jnp.max(jnp.abs(l_meas[:2])))),
-                    am_gain=rec.am_gain, am_corr=rec.am_corr,
-                    touchdown_error=jnp.where(td_now & (jnp.abs(td_err) > jnp.abs(rec.touchdown_error)),
-                                              td_err, rec.touchdown_error),
-                    liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
-                                            rec.liftoff_delay),
-                    touchdown_error_step1=td_step(rec.touchdown_error_step1, 0),
-                    touchdown_error_step2=td_step(rec.touchdown_error_step2, 1),
-                    slip_step1=slip_step(rec.slip_step1, 0),
-                    slip_step2=slip_step(rec.slip_step2, 1),
-                    cp_outside=upd(rec.cp_outside, cp_outside_soles(e.cp, e.sole_pos[:, :2],
-                                                                    params.sole)),
-                    unsettled=rec.unsettled,
-                    # (the torso tilt at this tick; read at the end)
-                    fall_motion_completed=jnp.max(jnp.abs(e.torso_tilt)) < config.fall_tilt,
-                )
-                ls1 = LoopState(d=d_next, q_ik=q_new, swing=sw, torso_rate_f=rate_f, am_level=level,
-                                l_ref=l_ref, t_fall_mode=t_fm,
-                                ctrl_at_fall=ctrl_fall_start, support_anchor=anchor,
-                                com_ref=c_xy, com_vel_ref=v_xy, zmp_err_f=err_f, zmp_cmd_prev=cmd.zmp,
-                                zmp_err2=ls.zmp_err2 + jnp.where(in_ss_meas & live, zerr, 0.0),
-                                zmp_n=ls.zmp_n + jnp.where(in_ss_meas & live, 1.0, 0.0),
-                                land_pos=land_pos, force_dz=dz, ankle_phi=phi,
-                                ankle_side=sup, l_meas=l_meas, tau_push=tau_push.astype(dtype),
-                                tau_meas_f=tau_meas_f, tau_cmd_f=tau_cmd_f, am_sums=am_sums,
-                                sw_lifted=lifted & ~new_step, td_done=(ls.td_done | td_now) & ~new_step,
-                                lift_done=(ls.lift_done | lift_now) & ~new_step,
-                                contact_prev=e.contact, t_contact_change=t_change, sense=sense1)
-                gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), gs1, gs)
-                out = None
-                if config.record_trajectory:
-                    out = dict(time=time, com=e.com, com_ref=com_ref, cp=e.cp, zmp=cmd.zmp,
-                               zmp_meas=e.zmp, zmp_raw=cmd.zmp_raw, cmp=cmd.cmp, dcmp=cmd.dcmp,
-                               target=cmd.target, nominal=cmd.nominal, push_force=f_xy,
-                               sole_pos=e.sole_pos, sole_force=e.sole_force, support=gs.support,
-                               in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
-                               margin=cmd.margin, dcmp_request=cmd.dcmp_request, qpos=d.qpos, ctrl=ctrl, swing_ref=sw.pos,
-                               root_tilt=e.root_tilt, ik_com_err=info.com_err, ik_sole_err=info.sole_pos_err,
-                               t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=dz, ankle_phi=phi,
-                               ang_mom=l_meas, tau_cmd=tau, tau_cmd_f=tau_cmd_f, tau_meas_f=tau_meas_f,
-                               l_ref=l_ref, am_level=level, t_step=gs.t,
-                               t_land=cmd.t_land, landed=gs.landed, contact=e.contact,
-                               touchdown=td_now, touchdown_error=td_err,
-                               com_sensed=e_ctl.com, ctrl_applied=ctrl_act)
-                return (ls1, gs_next, rec1), out
-
-            carry0 = _batched_as(push.magnitude, (ls0, gs0, rec0))
-            (ls, _, rec), traj = jax.lax.scan(tick, carry0, None, length=n_ticks,
+            (ls, _, rec), traj = jax.lax.scan(step, carry0, None, length=n_ticks,
                                               unroll=config.scan_unroll)
-            scc, scm, smm, sc, sm, n = ls.am_sums
-            enough = n >= 25
-            var_c = n * scc - sc * sc
-            var_m = n * smm - sm * sm
-            corr = (n * scm - sc * sm) / jnp.sqrt(jnp.maximum(var_c * var_m, 1e-30))
-            # (an upright rollout whose capture point is out of reach at the end is falling)
-            unsettled = ~rec.fell & ~rec.diverged & (rec.cp_outside > config.settle_distance)
-            crouched = (~jnp.isnan(ls.t_fall_mode) & rec.fall_motion_completed & ~rec.diverged
-                        & (rec.fall_posture_error < FALL_POSTURE_TOL))
-            rec = rec.replace(unsettled=unsettled, fell=rec.fell | unsettled,
-                              fall_motion_completed=crouched,
-                              t_fall=jnp.where(unsettled, jnp.asarray(n_ticks * dt, dtype),
-                                               rec.t_fall))
-            rec = rec.replace(
-                am_gain=jnp.where(enough, scm / jnp.maximum(scc, 1e-30), jnp.nan),
-                am_corr=jnp.where(enough, corr, jnp.nan),
-                lead_time=jnp.where(rec.fell & rec.detected, rec.t_fall - rec.t_detect, jnp.nan),
-                detect_to_touch=jnp.where(rec.detected, rec.t_touch - rec.t_detect, jnp.nan),
-                zmp_error=jnp.sqrt(ls.zmp_err2 / jnp.maximum(ls.zmp_n, 1.0)))
-            return rec, traj
+            return finish_record(config, ls, rec, n_ticks * dt, c.dtype), traj
 
         # reverse mode fails at once, naming forward mode (not JAX's while_loop message)
         from capjax._autodiff import forward_mode_only
         return forward_mode_only(rollout, "MjxPlant.rollout_fn")
+
+
+# --- The control tick, stage by stage (Fig. 3) ------------------------------------------
+#
+# Each stage is a pure function of the static ``MjxConfig``, the rollout's constants
+# (:class:`RolloutConsts`), the carry and what earlier stages of the same tick returned,
+# and runs under the JAX name scope ``capjax/<stage>`` so that profiles name it.
+
+
+class _PlantArrays(NamedTuple):
+    """The plant's arrays a tick reads: q0 (nq,) reference posture (rad, m);
+    ctrl_qadr (nu,) qpos address of each actuator's joint; ctrl_fall (nu,) the fall
+    posture (rad); sole0 (2, 3) the soles' start positions (m, world); eye3 the identity
+    rotation."""
+
+    q0: jax.Array
+    ctrl_qadr: jax.Array
+    ctrl_fall: jax.Array
+    sole0: jax.Array
+    eye3: jax.Array
+
+
+class RolloutConsts(NamedTuple):
+    """What a tick reads besides the carry: this rollout's inputs (params, gait, push,
+    model errors and sensor noise, None for none) and the plant's constants."""
+
+    params: prm.ControllerParams
+    gait: prm.GaitParams
+    push: object          # capjax.push.Push
+    model: object         # perturb.ModelError | None
+    noise: object         # perturb.SensorNoise | None
+    mx: object            # nominal mjx.Model: estimator, IK
+    mx_sim: object        # the simulated robot's (model errors applied)
+    physics_step: object  # MJX Data -> MJX Data, one physics step (capjax.physics)
+    est: est_lib.EstimatorConsts
+    layout: object        # est_lib.ContactLayout
+    ikc: object           # ik_lib.IKConstants
+    model_index: perturb.ModelIndex
+    plant: _PlantArrays
+    torso: int            # body id the push acts on
+    push_site: int        # site id whose x, y the push is applied at
+    dt: float             # s, control period
+    omega: jax.Array      # 1/s, the LIPM's (Eq. 1) of params.com_height
+    com0: float           # m, nominal COG height
+    weight: float         # N, the robot's weight
+    am_track_min: float   # N m, smallest commanded torque scored for AM tracking
+    dtype: object
+
+
+def _stage(name):
+    """Runs the decorated function under the JAX name scope ``capjax/<name>``."""
+    def wrap(f):
+        @functools.wraps(f)
+        def scoped(*args, **kwargs):
+            with jax.named_scope(f"capjax/{name}"):
+                return f(*args, **kwargs)
+        return scoped
+    return wrap
+
+
+def tick(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, rec: MjxRecord):
+    """One control tick (Fig. 3): sense the robot, plan with the LIPM controller, derive and
+    stabilise the references, solve the whole-body IK, step the physics, record.
+    Returns ``((ls, gs, rec) of the next tick, trajectory row or None)``."""
+    time = ls.d.time
+    sensed = estimate(config, c, ls)
+    planned = plan(config, c, ls, gs, sensed.est)
+    gs, cmd = planned.gait, planned.cmd  # (gs: its feet where the robot measures them)
+    com = com_reference(config, c, ls, gs, cmd, sensed.est, time)
+    feet = foot_references(config, c, ls, gs, cmd, sensed.est)
+    stab = stabilise(config, c, ls, gs, cmd, sensed.est, feet.sole_pos)
+    mom = momentum_reference(config, c, ls, cmd, sensed.l_meas, time)
+    q_new, ik_info = solve_ik(config, c, ls, com.com, stab.sole_pos, stab.sole_rot, mom)
+    fall = fall_motion(config, c, ls, gs, planned.next, q_new, time)
+    wrench = push_wrench(c, ls.d, sensed.est, time)
+    phys = step_physics(config, c, ls.d, fall.ctrl, wrench.xfrc, sensed.sense)
+    rec1, rs = record(config, c, ls, gs, planned.next, rec, cmd, sensed, mom, phys, time)
+    live = rs.live
+    ls1 = LoopState(d=phys.next, q_ik=q_new, swing=feet.swing, torso_rate_f=planned.torso_rate_f,
+                    am_level=mom.level, l_ref=mom.l_ref, t_fall_mode=fall.t_fall_mode,
+                    ctrl_at_fall=fall.ctrl_at_fall, support_anchor=rs.support_anchor,
+                    com_ref=com.xy, com_vel_ref=com.vel, zmp_err_f=com.zmp_err_f,
+                    zmp_cmd_prev=cmd.zmp, zmp_err2=rs.zmp_err2, zmp_n=rs.zmp_n,
+                    land_pos=feet.land_pos, force_dz=stab.force_dz, ankle_phi=stab.ankle_phi,
+                    ankle_side=gs.support, l_meas=sensed.l_meas,
+                    tau_push=wrench.tau_push.astype(c.dtype), tau_meas_f=mom.tau_meas_f,
+                    tau_cmd_f=mom.tau_cmd_f, am_sums=rs.am_sums, sw_lifted=rs.sw_lifted,
+                    td_done=rs.td_done, lift_done=rs.lift_done,
+                    contact_prev=sensed.sim.contact, t_contact_change=rs.t_contact_change,
+                    sense=phys.sense)
+    # (the controller's state stops with the records; the physics goes on)
+    gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), planned.next, gs)
+    out = None
+    if config.record_trajectory:
+        out = _trajectory_row(time, sensed, gs, cmd, com, feet, stab, mom, ik_info, fall,
+                              wrench, phys, rs)
+    return (ls1, gs_next, rec1), out
+
+
+class Sensed(NamedTuple):
+    """What the robot measured this tick: sim, the estimate of the simulated robot (the
+    records' truth); est, the controller's (delayed, noisy: :mod:`capjax.perturb`);
+    sense, the delay lines after this tick; l_meas (3,) N m s, the measured centroidal
+    angular momentum (about the COM, world; zero without the momentum task)."""
+
+    sim: est_lib.Estimate
+    est: est_lib.Estimate
+    sense: perturb.SenseState
+    l_meas: jax.Array
+
+
+@_stage("estimate")
+def estimate(config: MjxConfig, c: RolloutConsts, ls: LoopState) -> Sensed:
+    """Estimation from the MJX state (COG, capture point, soles, contacts, measured ZMP)."""
+    d = ls.d
+    e_sim = est_lib.estimate(c.mx_sim, d, c.est, c.layout, c.omega)
+    e, sense = perturb.sense(e_sim, d, ls.sense, c.mx, c.model_index, c.model, c.noise,
+                             jnp.round(d.time / c.dt).astype(jnp.int32), c.omega, c.weight)
+    l_meas = (ik_lib.centroidal_momentum(c.mx, d, c.ikc) if config.momentum_task
+              else jnp.zeros(3, c.dtype))
+    return Sensed(sim=e_sim, est=e, sense=sense, l_meas=l_meas)
+
+
+class Planned(NamedTuple):
+    """gait: the gait state with its feet where the robot measures them; next: the gait
+    state after this tick; cmd: the controller's command (``ctl.Command``);
+    torso_rate_f (2,) rad/s: the low-passed torso rate it read."""
+
+    gait: object
+    next: object
+    cmd: object
+    torso_rate_f: jax.Array
+
+
+@_stage("plan")
+def plan(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, e) -> Planned:
+    """The LIPM-level controller (:mod:`capjax.controller`: ZMP, stepping, angular
+    momentum, fall detection) on the measured state."""
+    # Feet in contact are where the robot measures them (the swing foot's landing replaces
+    # the plan once it touches down).
+    sup = gs.support
+    feet = gs.feet.at[sup].set(e.sole_pos[sup, :2])
+    feet = jnp.where(gs.landed, e.sole_pos[:, :2], feet)
+    gs = gs.replace(feet=feet)
+    # The posture limiter and the detector's arming read the measured posture of the upper
+    # body that the momentum strategy rotates (torso tilt and rate), not a model integrated
+    # from the command (Sec. III-D.2, III-E). The rate is low-passed over am_filter: the
+    # torso's measured angular velocity carries the servos' vibration, which would toggle
+    # the limiter's braking.
+    rate_f = ls.torso_rate_f + (c.dt / config.am_filter) * (e.torso_rate - ls.torso_rate_f)
+    # (the swing foot's reference, which moves at a bounded speed: the landing is kept
+    # where it can get to in time)
+    reach = {} if config.swing_reach_speed <= 0.0 else dict(
+        swing_foot=ls.swing.pos[:2],
+        swing_speed=jnp.asarray(config.swing_reach_speed, c.dtype),
+        swing_lead=jnp.asarray(config.swing_xy_lead, c.dtype))
+    obs = ctl.Observation(com=e.com[:2], com_vel=e.com_vel[:2], theta=e.torso_tilt,
+                          theta_dot=rate_f, **reach)
+    gs1, cmd = ctl.controller_step(c.params, c.gait, gs, obs, c.dt)
+    return Planned(gait=gs, next=gs1, cmd=cmd, torso_rate_f=rate_f)
+
+
+class ComReference(NamedTuple):
+    """com (3,) m: the IK's COM target; xy, vel (2,) m, m/s: the reference's state (the
+    carry's); zmp_err_f (2,) m: the low-passed ZMP error of the feedback."""
+
+    com: jax.Array
+    xy: jax.Array
+    vel: jax.Array
+    zmp_err_f: jax.Array
+
+
+@_stage("com_reference")
+def com_reference(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd, e,
+                  time) -> ComReference:
+    """The COG one control period ahead: the LIPM (Eq. 1, 20) from the reference state
+    driven by the realised CMP and the stabiliser's ZMP feedback, the reference pulled
+    towards the measured COG with time constant ``com_follow`` so that pushes and modelling
+    errors reach the pattern while the servos get a smooth path."""
+    dt, params = c.dt, c.params
+    k = dt / config.com_follow
+    c_r = ls.com_ref + k * (e.com[:2] - ls.com_ref)
+    v_r = ls.com_vel_ref + k * (e.com_vel[:2] - ls.com_vel_ref)
+    # (bounded: touchdown impacts make the measured ZMP jump for a few ticks)
+    err = jnp.clip(ls.zmp_cmd_prev - e.zmp, -config.zmp_feedback_limit, config.zmp_feedback_limit)
+    err_f = ls.zmp_err_f + (dt / config.zmp_filter) * (err - ls.zmp_err_f)
+    err_f = jnp.where(gs.fall_mode, 0.0, err_f)
+    # The CMP that drives the reference is the one realised: the ZMP plus the measured
+    # torque about the COG (low-passed) while the momentum strategy is in use, not the
+    # commanded offset (a posture limit or a slow servo would otherwise move the COG
+    # reference by torque the body never produced). For IMPACT_WINDOW s after a sole's
+    # contact changes the measured rate is the impact's, and the previous command stands
+    # in for it.
+    s_prev = swing_lib.minjerk_blend(ls.am_level)
+    quiet = time - ls.t_contact_change > IMPACT_WINDOW
+    tau_real = jnp.where(quiet, ls.tau_meas_f, ls.tau_cmd_f)
+    if not config.momentum_task:
+        tau_real = jnp.zeros_like(tau_real)
+    dcmp_real = s_prev * jnp.clip(
+        jnp.stack([tau_real[1], -tau_real[0]]) / (params.mass * lipm.GRAVITY),
+        -params.cmp_limit, params.cmp_limit)
+    c_xy, v_xy = lipm.propagate_com(c_r, v_r, cmd.zmp + dcmp_real + config.zmp_feedback * err_f,
+                                    dt, c.omega)
+    com_ref = jnp.concatenate([c_xy, jnp.asarray(params.com_height, c.dtype)[None]])
+    return ComReference(com=com_ref, xy=c_xy, vel=v_xy, zmp_err_f=err_f)
+
+
+class FootReference(NamedTuple):
+    """swing: the swing foot's reference state (the carry's); sole_pos (2, 3) m: the
+    soles' position targets before the stabiliser; land_pos (2, 3) m: where double
+    support holds them."""
+
+    swing: swing_lib.SwingState
+    sole_pos: jax.Array
+    land_pos: jax.Array
+
+
+@_stage("foot_references")
+def foot_references(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd,
+                    e) -> FootReference:
+    """The soles' targets (world, m): the swing foot (Sec. III-F) on a re-targeting
+    minimum-jerk path with the Eq. 42 correction in single support, both held in double
+    support, the late foot descending."""
+    dt = c.dt
+    sup = gs.support
+    swing_side = 1 - sup
+    in_ss = (~gs.landed) & (~gs.fall_mode)
+    sw = swing_lib.swing_step(ls.swing, cmd.target, gs.t, cmd.t_land,
+                              config.swing_height, dt, config.land_speed,
+                              config.swing_xy_lead, config.swing_max_speed)
+    rel_act = e.sole_pos[swing_side] - e.sole_pos[sup]
+    rel_ref = sw.pos - e.sole_pos[sup]
+    corr = swing_lib.swing_correction(ls.swing.correction, rel_act, rel_ref,
+                                      config.swing_gain, dt)
+    corr = jnp.where(in_ss, corr, 0.0)
+    sw = sw.replace(correction=corr)
+    # In double support the reference waits on the foot that lifts off next (the current
+    # support foot); in fall mode on the swing foot.
+    rest_side = jnp.where(gs.landed, sup, swing_side)
+    sw_rest = swing_lib.SwingState(pos=e.sole_pos[rest_side].at[2].set(0.0),
+                                   vel=jnp.zeros(3), acc=jnp.zeros(3),
+                                   correction=jnp.zeros(3))
+    sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
+    swing_target = sw.pos - corr
+    sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
+    # In double support both feet are held where they were when it began (the landed foot
+    # where its swing reference ended): a foot carrying little load would drift with the
+    # body if targeted at its own measured position (a heavy robot slid its landed foot by
+    # 10 cm that way).
+    ss_targets = sole_targets.at[swing_side].set(swing_target)
+    land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
+    # A landed foot that has not found the floor yet (late touchdown) keeps descending at
+    # the landing speed, at most 2 cm below the floor plane.
+    sink = gs.landed & ~gs.fall_mode & ~e.contact[swing_side]
+    z_land = land_pos[swing_side, 2]
+    z_sunk = jnp.maximum(z_land - config.land_speed * dt, -swing_lib.Z_FLOOR_DEPTH)
+    land_pos = land_pos.at[swing_side, 2].set(jnp.where(sink, z_sunk, z_land))
+    sole_targets = jnp.where(in_ss, ss_targets,
+                             jnp.where(gs.fall_mode, sole_targets, land_pos))
+    return FootReference(swing=sw, sole_pos=sole_targets, land_pos=land_pos)
+
+
+class Stabilised(NamedTuple):
+    """sole_pos (2, 3) m, sole_rot (2, 3, 3): the soles' IK targets after the stabiliser;
+    force_dz m, ankle_phi (2,) rad: its states (the carry's)."""
+
+    sole_pos: jax.Array
+    sole_rot: jax.Array
+    force_dz: jax.Array
+    ankle_phi: jax.Array
+
+
+@_stage("stabilise")
+def stabilise(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd, e,
+              sole_pos) -> Stabilised:
+    """The stabiliser below the pattern generator, on the soles' targets: foot force
+    difference control (load sharing) and ankle damping control (single support)."""
+    dt = c.dt
+    sup = gs.support
+    in_ss = (~gs.landed) & (~gs.fall_mode)
+    ident = c.plant.eye3
+    # Foot force difference control: each sole's share of the weight follows the generated
+    # ZMP (its position between the soles in double support).
+    share = stab_lib.left_share(cmd.zmp, e.sole_pos[:, :2], gs.landed, sup)
+    dz = stab_lib.force_difference_step(ls.force_dz, e.sole_force, share, c.weight,
+                                        config.force_diff_gain, config.force_diff_time,
+                                        config.force_diff_limit, dt)
+    dz = jnp.where(gs.fall_mode, 0.0, dz)
+    sole_pos = sole_pos.at[:, 2].add(jnp.stack([0.5 * dz, -0.5 * dz]))
+    # Ankle damping control in single support: tilt the support sole's target (pitch about
+    # y, roll about x) so that its measured ZMP follows the command; in double support the
+    # tilt decays, and each new support foot starts flat.
+    phi0 = jnp.where(sup == ls.ankle_side, ls.ankle_phi, 0.0)
+    phi = stab_lib.ankle_damping_step(phi0, cmd.zmp, e.zmp,
+                                      jnp.where(in_ss, config.ankle_damping_gain, 0.0),
+                                      config.ankle_damping_time,
+                                      config.ankle_damping_limit, dt)
+    sole_rot = jnp.stack([ident, ident]).at[sup].set(
+        jnp.where(gs.fall_mode, ident, stab_lib.sole_tilt(phi)))
+    return Stabilised(sole_pos=sole_pos, sole_rot=sole_rot, force_dz=dz, ankle_phi=phi)
+
+
+class MomentumReference(NamedTuple):
+    """tau (2,) N m: the commanded torque about the COG (Eq. 34, probes added); probing:
+    an ``am_probe`` pulse is on; l_ref (3,) N m s: the momentum reference (Eq. 35); level,
+    blend: the momentum task's engagement (0..1) and its minimum-jerk blend; weights: the
+    IK's task weights; l_ik (3,) N m s: the IK's momentum target; tau_cmd_f, tau_meas_f
+    (2,) N m: the commanded and measured torques, low-passed alike."""
+
+    tau: jax.Array
+    probing: jax.Array
+    l_ref: jax.Array
+    level: jax.Array
+    blend: jax.Array
+    weights: object
+    l_ik: jax.Array
+    tau_cmd_f: jax.Array
+    tau_meas_f: jax.Array
+
+
+@_stage("momentum_reference")
+def momentum_reference(config: MjxConfig, c: RolloutConsts, ls: LoopState, cmd, l_meas,
+                       time) -> MomentumReference:
+    """Angular momentum (Eq. 35): the reference integrates the commanded torque and is
+    pulled to the measured momentum (time constant am_follow), so what the servos did not
+    realise does not pile up in it. The IK weight is high while balancing torque is asked
+    for (not for the limiter's return to the reference posture: the root task does that),
+    blended by minimum jerk."""
+    dt, dtype = c.dt, c.dtype
+    tau = momentum.torque_about_com(cmd.dcmp, c.params.mass)
+    probing = jnp.asarray(False)
+    for t0_, t1_, tx_, ty_ in config.am_probe:
+        on_ = (time >= t0_) & (time < t1_)
+        tau = tau + jnp.where(on_, jnp.asarray([tx_, ty_], tau.dtype), 0.0)
+        probing = probing | on_
+    l_ref = (ls.l_ref + jnp.concatenate([tau, jnp.zeros(1)]) * dt
+             + (dt / config.am_follow) * (l_meas - ls.l_ref))
+    want = (jnp.max(jnp.abs(cmd.dcmp_request)) > config.am_request_min) | probing
+    rate = jnp.where(want, dt / config.am_blend_in, -dt / config.am_blend_out)
+    level = jnp.clip(ls.am_level + rate, 0.0, 1.0)
+    s = swing_lib.minjerk_blend(level)
+    w_am = config.am_weight_off + (config.am_weight_on - config.am_weight_off) * s
+    w0 = ik_lib.default_weights(com=config.ik_com_weight)
+    w_root = w0.root + (config.am_root_weight - w0.root) * s
+    l_ik = l_ref + config.am_lead * jnp.concatenate([ls.tau_cmd_f, jnp.zeros(1, dtype)])
+    # Measured and commanded torques, low-passed alike (COG reference, records): the
+    # measured one is the contact forces' (dL/dt less the previous tick's push torque).
+    a_f = dt / config.am_filter
+    tau_grf = (l_meas - ls.l_meas)[:2] / dt - ls.tau_push
+    tau_meas_f = ls.tau_meas_f + a_f * (tau_grf - ls.tau_meas_f)
+    tau_cmd_f = ls.tau_cmd_f + a_f * (tau - ls.tau_cmd_f)
+    return MomentumReference(tau=tau, probing=probing, l_ref=l_ref, level=level, blend=s,
+                             weights=w0.replace(ang_mom=w_am, root=w_root), l_ik=l_ik,
+                             tau_cmd_f=tau_cmd_f, tau_meas_f=tau_meas_f)
+
+
+@_stage("solve_ik")
+def solve_ik(config: MjxConfig, c: RolloutConsts, ls: LoopState, com, sole_pos, sole_rot,
+             mom: MomentumReference):
+    """Whole-body Levenberg-Marquardt IK (:mod:`capjax.wholebody.ik`) warm-started from the
+    previous tick: (q (nq,), IKInfo or None); its joint angles are the servo targets."""
+    ident = c.plant.eye3
+    targets = ik_lib.IKTargets(sole_pos=sole_pos, sole_rot=sole_rot, com=com, root_rot=ident,
+                               ang_mom=mom.l_ik, dt=c.dt, q_ref=c.plant.q0)
+    return ik_lib.ik_step(c.mx, c.ikc, ls.q_ik, targets, mom.weights, config.ik_iterations,
+                          c.params.theta_lim, linsolve=config.ik_linsolve,
+                          report=config.record_trajectory, momentum=config.momentum_task)
+
+
+class FallMotion(NamedTuple):
+    """ctrl (nu,) rad: the servo targets (the IK's, or the fall motion's in fall mode);
+    t_fall_mode s (NaN: not entered), ctrl_at_fall (nu,): the fall motion's start."""
+
+    ctrl: jax.Array
+    t_fall_mode: jax.Array
+    ctrl_at_fall: jax.Array
+
+
+@_stage("fall_motion")
+def fall_motion(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, gs1, q_new,
+                time) -> FallMotion:
+    """In fall mode walking stops and the joints go to the fall posture by a minimum-jerk
+    interpolation over ``fall_motion_time`` (Sec. IV-A)."""
+    entering = gs1.fall_mode & ~gs.fall_mode
+    t_fm = jnp.where(entering, time, ls.t_fall_mode)
+    ctrl_fall_start = jnp.where(entering, ls.d.ctrl, ls.ctrl_at_fall)
+    blend = swing_lib.minjerk_blend((time - t_fm) / config.fall_motion_time)
+    ctrl_f = ctrl_fall_start + (c.plant.ctrl_fall - ctrl_fall_start) * blend
+    ctrl = jnp.where(gs1.fall_mode, ctrl_f, q_new[c.plant.ctrl_qadr])
+    return FallMotion(ctrl=ctrl, t_fall_mode=t_fm, ctrl_at_fall=ctrl_fall_start)
+
+
+class PushWrench(NamedTuple):
+    """xfrc (nbody, 6): MJX's applied force and torque (world, N, N m); f_xy (2,) N: the
+    push; tau_push (2,) N m: its torque about the whole-body COG."""
+
+    xfrc: jax.Array
+    f_xy: jax.Array
+    tau_push: jax.Array
+
+
+@_stage("push")
+def push_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
+    """The push, as an external force on the torso at ``Push.height`` (world frame)."""
+    f_xy = push_force(c.push, time, c.dt)
+    f = jnp.concatenate([f_xy, jnp.zeros(1)])
+    p_app = d.site_xpos[c.push_site].at[2].set(c.push.height)
+    torque = jnp.cross(p_app - d.xipos[c.torso], f)
+    # (the push's torque about the whole-body COG, which the next tick takes out of the
+    # measured dL/dt: what is left is the contact forces' torque, the one the CMP commands,
+    # as foot force sensors would measure it)
+    tau_push = jnp.cross(p_app - e.com, f)[:2]
+    xfrc = jnp.zeros_like(d.xfrc_applied).at[c.torso].set(jnp.concatenate([f, torque]))
+    return PushWrench(xfrc=xfrc, f_xy=f_xy, tau_push=tau_push)
+
+
+class Stepped(NamedTuple):
+    """applied: the tick's MJX data with the servo targets and the push set; stepped: after
+    ``decimation`` physics steps; next: ``stepped`` where it is finite, else ``applied``
+    (the carry's); finite: whether it was; ctrl_applied (nu,): the servo targets after the
+    actuation delay; sense: the delay lines after it."""
+
+    applied: object
+    stepped: object
+    next: object
+    finite: jax.Array
+    ctrl_applied: jax.Array
+    sense: perturb.SenseState
+
+
+@_stage("step_physics")
+def step_physics(config: MjxConfig, c: RolloutConsts, d, ctrl, xfrc, sense) -> Stepped:
+    """The servo targets (through the actuation delay) and the push applied, then
+    ``decimation`` physics steps of the simulated robot."""
+    from capjax._mjx import mjx
+    ctrl_act, sense = perturb.delay_ctrl(ctrl, sense)
+    d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
+
+    def phys(dd, _):
+        # (the robot's model errors enter JAX's step; Warp's model is fixed)
+        return (c.physics_step(dd) if c.model is None else mjx.step(c.mx_sim, dd)), None
+
+    d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
+    finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
+    # Unlike the LIPM, the physics goes on after a fall (the fall motion and the landing on
+    # the floor are part of the result); only the records stop.
+    d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), d1, d)
+    return Stepped(applied=d, stepped=d1, next=d_next, finite=finite, ctrl_applied=ctrl_act,
+                   sense=sense)
+
+
+class RecordState(NamedTuple):
+    """The record stage's carry fields (see :class:`LoopState`) and this tick's events:
+    live (records still update), touchdown (the swing sole's first contact of its step),
+    touchdown_error s (the step's time against its planned touchdown)."""
+
+    live: jax.Array
+    support_anchor: jax.Array
+    zmp_err2: jax.Array
+    zmp_n: jax.Array
+    am_sums: jax.Array
+    sw_lifted: jax.Array
+    td_done: jax.Array
+    lift_done: jax.Array
+    t_contact_change: jax.Array
+    touchdown: jax.Array
+    touchdown_error: jax.Array
+
+
+@_stage("record")
+def record(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, gs1, rec: MjxRecord, cmd,
+           sensed: Sensed, mom: MomentumReference, phys: Stepped, time):
+    """The per-tick reductions of :class:`MjxRecord`, on the simulated robot (not what was
+    sensed): falls, divergence, slip, ZMP and AM tracking, contact timing. Returns
+    ``(record after this tick, RecordState)``."""
+    e = sensed.sim
+    sup, swing_side = gs.support, 1 - gs.support
+    live = ~(rec.fell | rec.diverged)
+    tilted = jnp.max(jnp.abs(e.torso_tilt)) > config.fall_tilt
+    fell_now = live & (e.fall_contact | (e.com[2] < config.fall_com_ratio * c.com0) | tilted)
+    sane = phys.finite & physical_state(e.com_vel, e.com[2], phys.stepped.qvel, c.com0)
+    # (after a fall as well: the physics goes on, and its records must stay true)
+    diverged_now = ~rec.diverged & ~sane
+    in_ss_meas = (~gs.landed) & (~gs.fall_mode)
+    zerr = jnp.sum((e.zmp - cmd.zmp) ** 2)
+    anchor = jnp.where(gs1.steps != gs.steps, e.sole_points, ls.support_anchor)
+    slip_now = contact_slip(e.sole_points[sup], ls.support_anchor[sup])
+    slip_now = jnp.where(in_ss_meas & (time > config.standing_time), slip_now, 0.0)
+    # AM tracking sums (pooled x/y): ticks where the command is in use, away from contact
+    # changes (touchdown impacts are not the momentum control's torque).
+    changed = jnp.any(e.contact != ls.contact_prev)
+    t_change = jnp.where(changed, time, ls.t_contact_change)
+    # Per axis, only where balancing torque is requested on that axis (Eq. 33) or probed:
+    # the limiter's return law on the other axis is posture regulation, not the momentum
+    # strategy (tau_y comes from the x request, tau_x from y).
+    tau_cmd_f, tau_meas_f = mom.tau_cmd_f, mom.tau_meas_f
+    requested = (jnp.abs(cmd.dcmp_request[::-1]) > config.am_request_min) | mom.probing
+    use = ((jnp.abs(tau_cmd_f) > c.am_track_min) & requested & live & ~gs.fall_mode
+           & (mom.blend > 0.5) & (time - t_change > IMPACT_WINDOW))
+    c_, m_ = jnp.where(use, tau_cmd_f, 0.0), jnp.where(use, tau_meas_f, 0.0)
+    am_sums = ls.am_sums + jnp.stack([c_ @ c_, c_ @ m_, m_ @ m_, jnp.sum(c_),
+                                      jnp.sum(m_), jnp.sum(use.astype(c.dtype))])
+    # Contact timing: the swing sole's first contact after it left the floor against the
+    # planned touchdown; the old support's unloading after T_d.
+    walking = live & ~gs.fall_mode & (time > config.standing_time)
+    c_sw = e.contact[swing_side]
+    # (lifted: the sole rose 5 mm; a sole unloading for a tick at lift-off is not a swing
+    # and its reloading no touchdown)
+    lifted = ls.sw_lifted | (~c_sw & (e.sole_pos[swing_side, 2] > 0.005))
+    td_now = walking & lifted & ~ls.td_done & c_sw
+    td_err = gs.t - cmd.t_land
+    lift_now = walking & ~ls.lift_done & ~c_sw
+    new_step = gs1.steps != gs.steps
+
+    def upd(old, new):
+        return jnp.where(live, new, old)
+
+    base = update_record_fields(rec, cmd, live=live, fell_now=fell_now,
+                                diverged_now=diverged_now, time=time,
+                                theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps,
+                                step_index=gs.steps, onset=c.push.onset)
+    # (steps counted from the push as the shift_step records: k = 0 the first)
+    k_push = gs.steps - base["push_step"]
+    after = time >= c.push.onset
+
+    def td_step(old, j):
+        return jnp.where(after & (k_push == j) & td_now & jnp.isnan(old), td_err, old)
+
+    def slip_step(old, j):
+        return upd(old, jnp.where(after & (k_push == j), jnp.maximum(old, slip_now), old))
+
+    rec1 = MjxRecord(
+        **base,
+        t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
+        detect_to_touch=rec.detect_to_touch,
+        zmp_error=rec.zmp_error,
+        slip=upd(rec.slip, jnp.maximum(rec.slip, slip_now)),
+        forward_distance=upd(rec.forward_distance, e.com[0]),
+        fall_posture_error=jnp.max(jnp.abs(phys.next.qpos[c.plant.ctrl_qadr] - c.plant.ctrl_fall)),
+        ang_mom_max=upd(rec.ang_mom_max, jnp.maximum(rec.ang_mom_max,
+                                                     jnp.max(jnp.abs(sensed.l_meas[:2])))),
+        am_gain=rec.am_gain, am_corr=rec.am_corr,
+        touchdown_error=jnp.where(td_now & (jnp.abs(td_err) > jnp.abs(rec.touchdown_error)),
+                                  td_err, rec.touchdown_error),
+        liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
+                                rec.liftoff_delay),
+        touchdown_error_step1=td_step(rec.touchdown_error_step1, 0),
+        touchdown_error_step2=td_step(rec.touchdown_error_step2, 1),
+        slip_step1=slip_step(rec.slip_step1, 0),
+        slip_step2=slip_step(rec.slip_step2, 1),
+        cp_outside=upd(rec.cp_outside, cp_outside_soles(e.cp, e.sole_pos[:, :2], c.params.sole)),
+        unsettled=rec.unsettled,
+        # (the torso tilt at this tick; read at the end)
+        fall_motion_completed=jnp.max(jnp.abs(e.torso_tilt)) < config.fall_tilt,
+    )
+    counted = in_ss_meas & live
+    rs = RecordState(live=live, support_anchor=anchor,
+                     zmp_err2=ls.zmp_err2 + jnp.where(counted, zerr, 0.0),
+                     zmp_n=ls.zmp_n + jnp.where(counted, 1.0, 0.0), am_sums=am_sums,
+                     sw_lifted=lifted & ~new_step, td_done=(ls.td_done | td_now) & ~new_step,
+                     lift_done=(ls.lift_done | lift_now) & ~new_step,
+                     t_contact_change=t_change, touchdown=td_now, touchdown_error=td_err)
+    return rec1, rs
+
+
+def _trajectory_row(time, sensed: Sensed, gs, cmd, com: ComReference, feet: FootReference,
+                    stab: Stabilised, mom: MomentumReference, ik_info, fall: FallMotion,
+                    wrench: PushWrench, phys: Stepped, rs: RecordState) -> dict:
+    """One tick of ``MjxConfig.record_trajectory``'s output (the simulated robot's
+    estimate; ``com_sensed`` the controller's)."""
+    e = sensed.sim
+    return dict(time=time, com=e.com, com_ref=com.com, cp=e.cp, zmp=cmd.zmp,
+                zmp_meas=e.zmp, zmp_raw=cmd.zmp_raw, cmp=cmd.cmp, dcmp=cmd.dcmp,
+                target=cmd.target, nominal=cmd.nominal, push_force=wrench.f_xy,
+                sole_pos=e.sole_pos, sole_force=e.sole_force, support=gs.support,
+                in_ds=cmd.in_ds, fall_mode=gs.fall_mode, detected=cmd.detected,
+                margin=cmd.margin, dcmp_request=cmd.dcmp_request, qpos=phys.applied.qpos,
+                ctrl=fall.ctrl, swing_ref=feet.swing.pos, root_tilt=e.root_tilt,
+                ik_com_err=ik_info.com_err, ik_sole_err=ik_info.sole_pos_err,
+                t_lift=cmd.t_lift, time_shift=cmd.time_shift, force_dz=stab.force_dz,
+                ankle_phi=stab.ankle_phi, ang_mom=sensed.l_meas, tau_cmd=mom.tau,
+                tau_cmd_f=mom.tau_cmd_f, tau_meas_f=mom.tau_meas_f, l_ref=mom.l_ref,
+                am_level=mom.level, t_step=gs.t, t_land=cmd.t_land, landed=gs.landed,
+                contact=e.contact, touchdown=rs.touchdown, touchdown_error=rs.touchdown_error,
+                com_sensed=sensed.est.com, ctrl_applied=phys.ctrl_applied)
+
+
+def initial_carry(config: MjxConfig, c: RolloutConsts, d0, com_xy0):
+    """The scan's carry at t = 0: (LoopState, gait state, MjxRecord). d0: the start state's
+    MJX data; com_xy0 (2,) m: its COG (world)."""
+    dtype, sole0 = c.dtype, c.plant.sole0
+    # Controller starts with its feet where the robot's soles are.
+    gs0 = gait_lib.initial_state(c.gait, config.standing_time, dtype)
+    gs0 = gs0.replace(feet=sole0[:, :2].astype(dtype),
+                      queue=gs0.queue - gs0.feet[1] + sole0[1, :2],
+                      target=sole0[1, :2].astype(dtype))
+    nan = jnp.asarray(jnp.nan, dtype)
+    zero = jnp.zeros((), dtype)
+    rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
+                     zmp_error=zero, slip=zero, forward_distance=zero,
+                     fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
+                     touchdown_error=zero, liftoff_delay=zero,
+                     touchdown_error_step1=nan, touchdown_error_step2=nan,
+                     slip_step1=zero, slip_step2=zero, cp_outside=zero,
+                     unsettled=jnp.asarray(False),
+                     fall_motion_completed=jnp.asarray(False))
+    pts0 = est_lib.estimate(c.mx, d0, c.est, c.layout, c.omega).sole_points
+    sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
+                               correction=jnp.zeros(3))
+    no = jnp.asarray(False)
+    ls0 = LoopState(d=d0, q_ik=c.plant.q0, swing=sw0, torso_rate_f=jnp.zeros(2, dtype),
+                    am_level=zero, l_ref=jnp.zeros(3, dtype), t_fall_mode=nan,
+                    ctrl_at_fall=d0.ctrl, support_anchor=pts0,
+                    com_ref=jnp.asarray(com_xy0, dtype), com_vel_ref=jnp.zeros(2, dtype),
+                    zmp_err_f=jnp.zeros(2, dtype), zmp_cmd_prev=jnp.asarray(com_xy0, dtype),
+                    zmp_err2=zero, zmp_n=zero, land_pos=sole0.at[:, 2].set(0.0),
+                    force_dz=zero, ankle_phi=jnp.zeros(2, dtype),
+                    ankle_side=gs0.support,
+                    l_meas=jnp.zeros(3, dtype), tau_push=jnp.zeros(2, dtype),
+                    tau_meas_f=jnp.zeros(2, dtype),
+                    tau_cmd_f=jnp.zeros(2, dtype), am_sums=jnp.zeros(6, dtype),
+                    sw_lifted=no, td_done=~no, lift_done=~no,
+                    contact_prev=jnp.ones(2, bool), t_contact_change=zero,
+                    sense=perturb.init_sense(est_lib.estimate(c.mx, d0, c.est, c.layout, c.omega),
+                                             d0.ctrl, config.sensing_delay,
+                                             config.actuation_delay))
+    return ls0, gs0, rec0
+
+
+def finish_record(config: MjxConfig, ls: LoopState, rec: MjxRecord, t_end, dtype) -> MjxRecord:
+    """The record after the last tick: unsettled ends, the fall motion's completion, the AM
+    tracking's gain and correlation, the ZMP error's RMS, the lead times. t_end: s."""
+    scc, scm, smm, sc, sm, n = ls.am_sums
+    enough = n >= 25
+    var_c = n * scc - sc * sc
+    var_m = n * smm - sm * sm
+    corr = (n * scm - sc * sm) / jnp.sqrt(jnp.maximum(var_c * var_m, 1e-30))
+    # (an upright rollout whose capture point is out of reach at the end is falling)
+    unsettled = ~rec.fell & ~rec.diverged & (rec.cp_outside > config.settle_distance)
+    crouched = (~jnp.isnan(ls.t_fall_mode) & rec.fall_motion_completed & ~rec.diverged
+                & (rec.fall_posture_error < FALL_POSTURE_TOL))
+    rec = rec.replace(unsettled=unsettled, fell=rec.fell | unsettled,
+                      fall_motion_completed=crouched,
+                      t_fall=jnp.where(unsettled, jnp.asarray(t_end, dtype), rec.t_fall))
+    return rec.replace(
+        am_gain=jnp.where(enough, scm / jnp.maximum(scc, 1e-30), jnp.nan),
+        am_corr=jnp.where(enough, corr, jnp.nan),
+        lead_time=jnp.where(rec.fell & rec.detected, rec.t_fall - rec.t_detect, jnp.nan),
+        detect_to_touch=jnp.where(rec.detected, rec.t_touch - rec.t_detect, jnp.nan),
+        zmp_error=jnp.sqrt(ls.zmp_err2 / jnp.maximum(ls.zmp_n, 1.0)))
