@@ -73,7 +73,8 @@ from capjax import perturb
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
 from capjax.push import push_force
-from capjax.records import Record, initial_record_fields, update_record_fields
+from capjax.records import (MjxRecord, initial_mjx_record_fields,
+                            update_mjx_record_fields)
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
 from capjax.wholebody import ik as ik_lib
 from capjax.wholebody.ik import LINSOLVES
@@ -339,63 +340,6 @@ def controller_params_for(robot, **overrides) -> prm.ControllerParams:
 
 def gait_params_for(robot, **overrides) -> prm.GaitParams:
     return dataclasses.replace(prm.GaitParams(foot_width=float(robot.foot_width)), **overrides)
-
-
-@pytree_dataclass
-class MjxRecord(Record):
-    """Per-rollout summary (scalars). The LIPM plant's fields (see
-    :class:`capjax.plants.lipm.Record`) plus: t_touch, the time a non-foot geom first
-    touched the floor (s, NaN if never), detect_to_touch (t_touch - t_detect, s),
-    zmp_error: RMS distance between measured and generated ZMP over single support (m),
-    slip: the largest horizontal drift of a support sole while it supports, as the drift
-    of its least-moving contact point since the step began (m; a sole rolling onto its
-    edge keeps that edge's points in place and does not count as slip),
-    forward_distance: final COG x (m), fall_posture_error: max abs(joint - fall posture) at
-    the end (rad).
-    Angular momentum, measured (``A_G(q) qvel`` of the MJX state, about the COM): ang_mom_max,
-    the largest horizontal abs(L) (N m s); am_gain and am_corr, the least-squares gain and the
-    correlation of the measured contact torque about the COG (dL/dt less the push's torque)
-    against the commanded one (Eq. 34, M g dcmp),
-    both low-passed alike (``am_filter``), pooled over the x and y axes and over the ticks
-    where the momentum task is engaged (its blend above one half), balancing torque is
-    requested about that axis (Eq. 33's request above ``am_request_min``, or an
-    ``am_probe`` pulse: not the limiter's return to the reference posture), the command is
-    above M g x 1 cm and no sole's contact changed in the last ``IMPACT_WINDOW`` s (NaN if
-    there are fewer than 25 such ticks).
-    Contact timing: touchdown_error, the signed largest (by magnitude) difference between
-    the swing sole's first measured contact (normal force above 5 % of the weight, after
-    it had risen 5 mm off the floor) and the planned touchdown T_s of its step (s; > 0 late);
-    liftoff_delay, the largest time from the planned lift-off T_d until the old support
-    sole carried no load (s). Per step after the push onset (the step in progress at the
-    onset is the first, as ``shift_step1``): touchdown_error_step1 / _step2, that step's
-    touchdown error (s, NaN: no touchdown measured), and slip_step1 / _step2, the slip of
-    its support sole while it supported (m).
-    End state: cp_outside, how far the measured capture point lies outside the
-    axis-aligned box around both soles at the last tick before a fall or the end (m, 0
-    inside); unsettled, the rollout ended upright with cp_outside above
-    ``MjxConfig.settle_distance`` (counted in ``fell``, see the module docstring);
-    fall_motion_completed, the fall mode was entered and the rollout ended in the fall
-    posture (every joint within ``FALL_POSTURE_TOL`` of it) with the torso tilted less
-    than ``fall_tilt``: a controlled crouch, not a topple."""
-
-    t_touch: jax.Array
-    detect_to_touch: jax.Array
-    zmp_error: jax.Array
-    slip: jax.Array
-    forward_distance: jax.Array
-    fall_posture_error: jax.Array
-    ang_mom_max: jax.Array
-    am_gain: jax.Array
-    am_corr: jax.Array
-    touchdown_error: jax.Array
-    liftoff_delay: jax.Array
-    touchdown_error_step1: jax.Array
-    touchdown_error_step2: jax.Array
-    slip_step1: jax.Array
-    slip_step2: jax.Array
-    cp_outside: jax.Array
-    unsettled: jax.Array
-    fall_motion_completed: jax.Array
 
 
 def cp_outside_soles(cp, sole_xy, sole):
@@ -1110,47 +1054,17 @@ def record(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, gs1, rec: Mjx
     lift_now = walking & ~ls.lift_done & ~c_sw
     new_step = gs1.steps != gs.steps
 
-    def upd(old, new):
-        return jnp.where(live, new, old)
-
-    base = update_record_fields(rec, cmd, live=live, fell_now=fell_now,
-                                diverged_now=diverged_now, time=time,
-                                theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps,
-                                step_index=gs.steps, onset=c.push.onset)
-    # (steps counted from the push as the shift_step records: k = 0 the first)
-    k_push = gs.steps - base["push_step"]
-    after = time >= c.push.onset
-
-    def td_step(old, j):
-        return jnp.where(after & (k_push == j) & td_now & jnp.isnan(old), td_err, old)
-
-    def slip_step(old, j):
-        return upd(old, jnp.where(after & (k_push == j), jnp.maximum(old, slip_now), old))
-
-    rec1 = MjxRecord(
-        **base,
-        t_touch=jnp.where(live & e.fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
-        detect_to_touch=rec.detect_to_touch,
-        zmp_error=rec.zmp_error,
-        slip=upd(rec.slip, jnp.maximum(rec.slip, slip_now)),
-        forward_distance=upd(rec.forward_distance, e.com[0]),
-        fall_posture_error=jnp.max(jnp.abs(phys.next.qpos[c.plant.ctrl_qadr] - c.plant.ctrl_fall)),
-        ang_mom_max=upd(rec.ang_mom_max, jnp.maximum(rec.ang_mom_max,
-                                                     jnp.max(jnp.abs(sensed.l_meas[:2])))),
-        am_gain=rec.am_gain, am_corr=rec.am_corr,
-        touchdown_error=jnp.where(td_now & (jnp.abs(td_err) > jnp.abs(rec.touchdown_error)),
-                                  td_err, rec.touchdown_error),
-        liftoff_delay=jnp.where(lift_now, jnp.maximum(rec.liftoff_delay, gs.t),
-                                rec.liftoff_delay),
-        touchdown_error_step1=td_step(rec.touchdown_error_step1, 0),
-        touchdown_error_step2=td_step(rec.touchdown_error_step2, 1),
-        slip_step1=slip_step(rec.slip_step1, 0),
-        slip_step2=slip_step(rec.slip_step2, 1),
-        cp_outside=upd(rec.cp_outside, cp_outside_soles(e.cp, e.sole_pos[:, :2], c.params.sole)),
-        unsettled=rec.unsettled,
+    rec1 = MjxRecord(**update_mjx_record_fields(
+        rec, cmd, live=live, fell_now=fell_now, diverged_now=diverged_now, time=time,
+        theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps, step_index=gs.steps,
+        onset=c.push.onset, fall_contact=e.fall_contact, slip=slip_now, com_x=e.com[0],
+        fall_posture_error=jnp.max(jnp.abs(phys.next.qpos[c.plant.ctrl_qadr]
+                                           - c.plant.ctrl_fall)),
+        ang_mom_abs=jnp.abs(sensed.l_meas[:2]), touchdown=td_now, touchdown_error=td_err,
+        liftoff=lift_now, t_step=gs.t,
+        cp_outside=cp_outside_soles(e.cp, e.sole_pos[:, :2], c.params.sole),
         # (the torso tilt at this tick; read at the end)
-        fall_motion_completed=jnp.max(jnp.abs(e.torso_tilt)) < config.fall_tilt,
-    )
+        upright=jnp.max(jnp.abs(e.torso_tilt)) < config.fall_tilt))
     counted = in_ss_meas & live
     rs = RecordState(live=live, support_anchor=anchor,
                      zmp_err2=ls.zmp_err2 + jnp.where(counted, zerr, 0.0),
@@ -1194,14 +1108,7 @@ def initial_carry(config: MjxConfig, c: RolloutConsts, d0, com_xy0):
                       target=sole0[1, :2].astype(dtype))
     nan = jnp.asarray(jnp.nan, dtype)
     zero = jnp.zeros((), dtype)
-    rec0 = MjxRecord(**initial_record_fields(dtype), t_touch=nan, detect_to_touch=nan,
-                     zmp_error=zero, slip=zero, forward_distance=zero,
-                     fall_posture_error=zero, ang_mom_max=zero, am_gain=nan, am_corr=nan,
-                     touchdown_error=zero, liftoff_delay=zero,
-                     touchdown_error_step1=nan, touchdown_error_step2=nan,
-                     slip_step1=zero, slip_step2=zero, cp_outside=zero,
-                     unsettled=jnp.asarray(False),
-                     fall_motion_completed=jnp.asarray(False))
+    rec0 = MjxRecord(**initial_mjx_record_fields(dtype))
     pts0 = est_lib.estimate(c.mx, d0, c.est, c.layout, c.omega).sole_points
     sw0 = swing_lib.SwingState(pos=sole0[0], vel=jnp.zeros(3), acc=jnp.zeros(3),
                                correction=jnp.zeros(3))
