@@ -54,7 +54,7 @@ from capjax.tune import load_tune_spec, run_tune
 # heavy imports (MuJoCo/MJX, xarray) on first use
 _LAZY = {"MjxPlant": ("capjax.plants.mjx", "MjxPlant"),
          "MjxConfig": ("capjax.plants.mjx", "MjxConfig"),
-         "MjxRecord": ("capjax.plants.mjx", "MjxRecord"),
+         "MjxRecord": ("capjax.records", "MjxRecord"),
          "load_robot": ("capjax.robots", "load_robot"),
          "SolverSettings": ("capjax.robots", "SolverSettings"),
          "load_results": ("capjax.results", "load_results"),

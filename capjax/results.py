@@ -2,7 +2,7 @@
 
 A sweep Dataset has one dimension per sweep axis (random axes share ``sample``), the axis
 values as coordinates (with ``units``), one data variable per :class:`capjax.Record` field
-(full-body sweeps also the :class:`capjax.plants.mjx.MjxRecord` fields t_touch,
+(full-body sweeps also the :class:`capjax.records.MjxRecord` fields t_touch,
 detect_to_touch, zmp_error, slip, forward_distance, fall_posture_error) and the resolved
 push inputs (``push_magnitude`` N, ``push_impulse`` N s, ``push_onset`` s).
 Attributes: the spec (TOML text), package versions, git revision, device, seed, compile
