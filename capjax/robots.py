@@ -38,6 +38,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from capjax import params
 from capjax.errors import ConfigError, RobotModelError
 
 __all__ = [
@@ -155,18 +156,20 @@ class SolverSettings:
 # Robot
 # --------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class SoleGeometry:
-    """Sole rectangle in the sole-site frame (m); ``inner`` points to the other foot.
+class SoleGeometry(params.SoleGeometry):
+    """A robot's sole: the controller's :class:`capjax.params.SoleGeometry` (the rectangle
+    in the sole-site frame, m; ``inner`` points to the other foot; ``rear`` is the robot
+    spec file's ``sole.back``; the ZMP margins are the controller's defaults) plus where
+    the ankle axis is. Not a pytree: :meth:`controller_sole` is the controller's part."""
 
-    The extents are named as :class:`capjax.params.SoleGeometry`'s (``rear`` is the robot
-    spec file's ``sole.back``)."""
+    # (keyword-only: positional arguments stay the base class's)
+    ankle_x: float = dataclasses.field(default=0.0, kw_only=True)  # m, in the sole-site frame
+    ankle_height: float = dataclasses.field(default=0.0, kw_only=True)  # m, above the sole bottom
 
-    front: float
-    rear: float
-    inner: float
-    outer: float
-    ankle_x: float = 0.0        # ankle axis x in the sole-site frame (m)
-    ankle_height: float = 0.0   # ankle axis height above the sole bottom (m)
+    def controller_sole(self) -> params.SoleGeometry:
+        """The controller's sole (every :class:`capjax.params.SoleGeometry` field, as floats)."""
+        return params.SoleGeometry(**{f.name: float(getattr(self, f.name))
+                                      for f in dataclasses.fields(params.SoleGeometry)})
 
     def rect(self, side: str) -> tuple[float, float, float, float]:
         """``(x_min, x_max, y_min, y_max)`` of the sole of ``side`` ("left"/"right")."""

@@ -325,9 +325,7 @@ def controller_params_for(robot, **overrides) -> prm.ControllerParams:
     rotational inertia of the AM posture model (the whole body's about its COM at the
     nominal posture), and the spec's ``[controller]`` defaults (e.g. its stride limits);
     ``overrides`` last."""
-    s = robot.sole
-    sole = prm.SoleGeometry(front=float(s.front), rear=float(s.rear), inner=float(s.inner),
-                            outer=float(s.outer))
+    sole = robot.sole.controller_sole()
     # T_min 0.8 s: a full-body swing foot needs time (0.56 s of single support) to reach a
     # modified landing without making the stance foot slip; the LIPM's feet are instant.
     base = prm.ControllerParams(mass=float(robot.model_mass), com_height=float(robot.model_com_height),
