@@ -10,56 +10,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
-import jax
 import numpy as np
 
+from capjax._check import check_numeric as _check_numeric, check_range as _check  # (one checker)
+from capjax._check import concrete as _concrete
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
-
-
-def _concrete(x):
-    """A NumPy view of ``x`` or None when ``x`` is traced (validation is host-side only)."""
-    if isinstance(x, jax.core.Tracer):
-        return None
-    try:
-        return np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        return None
-
-
-def _check_numeric(owner: str, name: str, value) -> None:
-    """A number or an array of numbers (a string such as "300" would pass NumPy's float
-    conversion here and fail later inside JAX with no field name)."""
-    if any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(value)):
-        return
-    ok = not isinstance(value, (str, bytes)) and value is not None
-    if ok:
-        try:
-            ok = np.asarray(value).dtype.kind in "biuf"
-        except (TypeError, ValueError):
-            ok = False
-    if not ok:
-        raise ConfigError(f"{owner}.{name} = {value!r} must be a number or an array of numbers")
-
-
-def _check(owner: str, name: str, value, lo=None, hi=None, lo_open=False, hi_open=False,
-           hint: str = ""):
-    _check_numeric(owner, name, value)
-    v = _concrete(value)
-    if v is None:
-        return
-    lo_s = "-inf" if lo is None else f"{lo:g}"
-    hi_s = "inf" if hi is None else f"{hi:g}"
-    rng = f"{'(' if lo_open or lo is None else '['}{lo_s}, {hi_s}{')' if hi_open or hi is None else ']'}"
-    bad = ~np.isfinite(v)
-    if lo is not None:
-        bad |= (v <= lo) if lo_open else (v < lo)
-    if hi is not None:
-        bad |= (v >= hi) if hi_open else (v > hi)
-    if np.any(bad):
-        shown = v[bad].ravel()[0] if v.ndim else v
-        raise ConfigError(
-            f"{owner}.{name} = {float(shown):g} must be finite and in {rng}{hint}")
 
 
 @pytree_dataclass

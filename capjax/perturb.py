@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from capjax._struct import pytree_dataclass
-from capjax.params import _check
+from capjax._check import check_range as _check
 
 
 @pytree_dataclass

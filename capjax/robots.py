@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 
 from capjax import params
+from capjax._check import check_range
 from capjax.errors import ConfigError, RobotModelError
 
 __all__ = [
@@ -127,13 +128,10 @@ class SolverSettings:
     sensors: bool = False
 
     def __post_init__(self) -> None:
-        if not self.timestep > 0.0:
-            raise ConfigError(f"SolverSettings.timestep = {self.timestep} s must be > 0")
-        if self.iterations < 1:
-            raise ConfigError(f"SolverSettings.iterations = {self.iterations} must be >= 1")
-        if self.ls_iterations < 1:
-            raise ConfigError(
-                f"SolverSettings.ls_iterations = {self.ls_iterations} must be >= 1")
+        for k, lo, lo_open, unit in (("timestep", 0.0, True, "s"), ("iterations", 1, False, ""),
+                                     ("ls_iterations", 1, False, "")):
+            check_range("SolverSettings", k, getattr(self, k), lo, lo_open=lo_open, unit=unit,
+                        what="", relation=True, as_written=True)
         if self.solver.lower() not in _SOLVERS:
             raise ConfigError(
                 f"SolverSettings.solver = {self.solver!r} must be one of {sorted(_SOLVERS)}")
@@ -430,8 +428,8 @@ class _Spec:
 
     def positive(self, key: str) -> float:
         v = self.get(key, float)
-        if not v > 0.0:
-            raise ConfigError(f"{self.path}: {key} = {v} must be > 0")
+        check_range(None, f"{self.path}: {key}", v, 0.0, lo_open=True, what="", relation=True,
+                    as_written=True)
         return v
 
     def names(self, key: str, default: Any = ...) -> tuple[str, ...]:
@@ -487,8 +485,8 @@ def _tuning_tables(spec: "_Spec", spec_path: Path) -> tuple[dict, dict]:
             raise RobotModelError(f"{spec_path}: [loop].{k} is unknown (allowed: {list(LOOP_KEYS)})")
     loop = {k: _number(spec_path, f"loop.{k}", v) for k, v in loop.items()}
     for k, v in loop.items():
-        if not v >= 0.0:
-            raise ConfigError(f"{spec_path}: loop.{k} = {v} must be >= 0")
+        check_range(None, f"{spec_path}: loop.{k}", v, 0.0, what="", relation=True,
+                    as_written=True)
     return out, loop
 
 
@@ -674,9 +672,8 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
                 raise RobotModelError(f"{spec_path}: {table}.{n}: joint {n!r} is not listed "
                                       f"in [joints]")
             lo, hi = jrange[joint_names.index(n)]
-            if not lo <= v <= hi:
-                raise ConfigError(f"{spec_path}: {table}.{n} = {v} rad must be in the joint "
-                                  f"range [{lo}, {hi}] of {mjcf_path.name}")
+            check_range(None, f"{spec_path}: {table}.{n}", v, float(lo), float(hi), unit="rad",
+                        what="", as_written=True, hint=f" (the joint range of {mjcf_path.name})")
         if complete:
             missing = [n for n in joint_names if n not in posture]
             if missing:

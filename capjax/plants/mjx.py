@@ -70,6 +70,7 @@ import numpy as np
 
 from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params as prm
 from capjax import perturb
+from capjax._check import check_range
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
 from capjax.push import push_force
@@ -237,32 +238,25 @@ class MjxConfig:
                 raise ConfigError(f"MjxConfig.{f.name} = {v!r} must be a number")
             if f.type == "int" and int(v) != v:
                 raise ConfigError(f"MjxConfig.{f.name} = {v!r} must be an integer")
+        def check(k, lo=None, hi=None, unit="", **kw):
+            check_range("MjxConfig", k, getattr(self, k), lo, hi, unit=unit, relation=True,
+                        as_written=True, **kw)
+
         for k in ("sensing_delay", "actuation_delay"):
-            if not 0 <= getattr(self, k) <= 100:
-                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be an integer "
-                                  f"number of control ticks in [0, 100]")
+            check(k, 0, 100, what="an integer number of control ticks")
         for k in ("decimation", "ik_iterations", "scan_unroll"):
-            if getattr(self, k) < 1:
-                raise ConfigError(f"MjxConfig.{k} = {getattr(self, k)} must be an integer >= 1")
-        if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ConfigError(f"MjxConfig.duration = {self.duration} s must be finite and > 0")
-        if not (np.isfinite(self.standing_time) and self.standing_time >= 0):
-            raise ConfigError(f"MjxConfig.standing_time = {self.standing_time} s must be finite "
-                              f"and >= 0")
+            check(k, 1, what="an integer")
+        check("duration", 0.0, lo_open=True, unit="s")
+        check("standing_time", 0.0, unit="s")
         if self.standing_time >= self.duration:
             warnings.warn(f"MjxConfig.standing_time = {self.standing_time:g} s is not shorter "
                           f"than MjxConfig.duration = {self.duration:g} s: the robot never "
                           f"takes a step", ConfigWarning, stacklevel=3)
-        if not (np.isfinite(self.fall_com_ratio) and 0.0 < self.fall_com_ratio < 1.0):
-            # at >= 1 the COG is "below" the threshold from the first tick: every cell falls
-            raise ConfigError(f"MjxConfig.fall_com_ratio = {self.fall_com_ratio} must be in "
-                              f"(0, 1) (fraction of the nominal COG height)")
-        if not (np.isfinite(self.swing_height) and 0.0 < self.swing_height <= 0.5):
-            raise ConfigError(f"MjxConfig.swing_height = {self.swing_height} m must be finite "
-                              f"and in (0, 0.5] m")
-        if not (np.isfinite(self.swing_gain) and self.swing_gain > 0.0):
-            raise ConfigError(f"MjxConfig.swing_gain = {self.swing_gain} 1/s must be finite "
-                              f"and > 0")
+        # (at >= 1 the COG is "below" the threshold from the first tick: every cell falls)
+        check("fall_com_ratio", 0.0, 1.0, lo_open=True, hi_open=True, what="",
+              hint=" (fraction of the nominal COG height)")
+        check("swing_height", 0.0, 0.5, lo_open=True, unit="m")
+        check("swing_gain", 0.0, lo_open=True, unit="1/s")
         for p_ in self.am_probe:
             if len(p_) != 4 or not p_[1] > p_[0]:
                 raise ConfigError(f"MjxConfig.am_probe entry {p_!r} must be (t_start, t_end, "
@@ -274,25 +268,18 @@ class MjxConfig:
                     "am_follow", "am_blend_in", "am_blend_out", "fall_motion_time",
                     "com_follow", "zmp_filter", "settle_distance")
         for k in positive:
-            v = getattr(self, k)
-            if v is None and k in ROBOT_LOOP_DEFAULTS:
+            if getattr(self, k) is None and k in ROBOT_LOOP_DEFAULTS:
                 continue
-            if not (np.isfinite(v) and v > 0.0):
-                raise ConfigError(f"MjxConfig.{k} = {v} must be finite and > 0")
+            check(k, 0.0, lo_open=True)
         for k in ("force_diff_limit", "ankle_damping_limit", "am_lead", "land_speed",
                   "swing_xy_lead", "am_request_min", "am_weight_on", "am_weight_off",
                   "am_root_weight"):
-            v = getattr(self, k)
-            if not (np.isfinite(v) and v >= 0.0):
-                raise ConfigError(f"MjxConfig.{k} = {v} must be finite and >= 0")
-        if not (np.isfinite(self.fall_tilt) and 0.0 < self.fall_tilt <= np.pi):
-            raise ConfigError(f"MjxConfig.fall_tilt = {self.fall_tilt} must be in (0, pi] rad")
+            check(k, 0.0)
+        check("fall_tilt", 0.0, np.pi, lo_open=True, what="", hi_text="pi", unit="rad")
         for k in ROBOT_LOOP_DEFAULTS:
-            v = getattr(self, k)
-            if k in positive:
-                continue  # (checked above)
-            if v is not None and not (np.isfinite(v) and v >= 0.0):
-                raise ConfigError(f"MjxConfig.{k} = {v} must be >= 0 (or None: the robot's value)")
+            if k in positive or getattr(self, k) is None:
+                continue  # (checked above; None: the robot's value)
+            check(k, 0.0, what="", hint=" (or None: the robot's value)")
 
     def for_robot(self, robot) -> "MjxConfig":
         """This config with the fields left at None set from ``robot.loop`` (else
