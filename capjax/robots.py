@@ -33,7 +33,7 @@ import tomllib
 import types
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -549,14 +549,69 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
             geoms that can collide with each other.
         ConfigError: a posture outside a joint range; a non-positive target.
     """
+    spec_path, spec = _read_spec(name_or_path)
+    solver = SolverSettings() if solver is None else solver
+    mjcf_path, m = _build_model(spec, spec_path, solver)
+    joints = _joints(m, spec, spec_path, mjcf_path)
+    frames = _frames(m, spec, joints, spec_path, mjcf_path)
+    contacts = _contact_geoms(m, frames, spec_path, mjcf_path)
+    nominal, fall = _postures(m, spec, joints, spec_path, mjcf_path)
+    theta_lim = _theta_lim(spec, joints, spec_path)
+    sole = _sole(spec)
+    controller, loop = _tuning_tables(spec, spec_path)
+    state = _nominal_state(m, joints, frames, contacts, nominal, fall)
+    mass, model_mass = _mass(spec, m, spec_path, mjcf_path)
+    groups = joints.groups
+    return Robot(
+        name=spec.get("name", str), description=spec.get("description", str, ""),
+        spec_path=spec_path, mjcf_path=mjcf_path,
+        mass=mass, height=spec.positive("height"),
+        com_height=spec.positive("com_height"), foot_width=spec.positive("foot_width"),
+        theta_lim=theta_lim,
+        root_body=frames.root_body, torso_body=frames.torso_body,
+        root_joint=joints.root_joint, floor_geom=frames.floor_name,
+        sole_bodies=frames.sole_bodies, fall_bodies=frames.fall_bodies,
+        sole_sites=frames.sole_sites, push_site=frames.push_site, imu_site=frames.imu_site,
+        sensors=types.MappingProxyType(frames.sensors),
+        left_leg=groups["left_leg"], right_leg=groups["right_leg"], waist=groups["waist"],
+        left_arm=groups["left_arm"], right_arm=groups["right_arm"],
+        sole=sole,
+        nominal_posture=types.MappingProxyType(nominal),
+        fall_posture=types.MappingProxyType(fall),
+        solver=solver, controller=types.MappingProxyType(controller),
+        loop=types.MappingProxyType(loop), mj_model=m,
+        joint_names=joints.names, joint_id=_ro(joints.jid), qpos_adr=_ro(joints.qadr),
+        dof_adr=_ro(joints.dadr), actuator_id=_ro(joints.aid),
+        jnt_range=_ro(joints.jrange, float),
+        root_qpos_adr=state.root_adr, root_dof_adr=int(m.jnt_dofadr[joints.rj]),
+        body_id=types.MappingProxyType(frames.body_id),
+        site_id=types.MappingProxyType(frames.site_id),
+        sensor_adr=types.MappingProxyType(frames.sensor_adr),
+        sensor_dim=types.MappingProxyType(frames.sensor_dim),
+        floor_geom_id=frames.floor,
+        sole_geom_ids=(_ro(contacts.sole_ids[0]), _ro(contacts.sole_ids[1])),
+        fall_geom_ids=_ro(contacts.fall_ids),
+        qpos0=_ro(state.qpos0, float), ctrl0=_ro(state.ctrl0, float),
+        ctrl_fall=_ro(state.ctrl_fall, float),
+        model_mass=model_mass, model_height=state.model_height,
+        model_com_height=state.model_com_height, model_am_inertia=state.model_am_inertia,
+    )
+
+
+# load_robot's steps, in its order (each raises as load_robot's docstring says).
+
+def _read_spec(name_or_path) -> tuple[Path, "_Spec"]:
+    """The spec file's path and its parsed TOML."""
     spec_path = _resolve_spec_path(name_or_path)
     try:
         with open(spec_path, "rb") as f:
-            spec = _Spec(tomllib.load(f), spec_path)
+            return spec_path, _Spec(tomllib.load(f), spec_path)
     except tomllib.TOMLDecodeError as e:
         raise RobotModelError(f"{spec_path}: not valid TOML ({e})") from e
-    solver = SolverSettings() if solver is None else solver
 
+
+def _build_model(spec: "_Spec", spec_path: Path, solver: SolverSettings):
+    """``(mjcf_path, MjModel)``: the spec's MJCF compiled, ``solver`` written into it."""
     mjcf_path = (spec_path.parent / spec.get("mjcf", str)).resolve()
     if not mjcf_path.is_file():
         raise RobotModelError(f"{spec_path}: MJCF file {mjcf_path} does not exist")
@@ -565,13 +620,29 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     except ValueError as e:
         raise RobotModelError(f"{mjcf_path}: MuJoCo could not compile it: {e}") from e
     solver.apply(m)
+    return mjcf_path, m
 
-    def nid(obj, name, what, field):
-        return _name2id(m, obj, name, what, field, mjcf_path)
 
-    J, B, S = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE
+class _Joints(NamedTuple):
+    """The spec's [joints] resolved in the model: groups (name -> joint names), names (all,
+    in group order) and per joint its id, qpos/dof address, actuator id and range (rad);
+    the root (free) joint's name and id."""
 
-    # ---- joints ----------------------------------------------------------------------
+    groups: dict
+    names: tuple
+    jid: list
+    qadr: list
+    dadr: list
+    aid: list
+    jrange: list
+    root_joint: str
+    rj: int
+
+
+def _joints(m, spec: "_Spec", spec_path: Path, mjcf_path: Path) -> _Joints:
+    """Every named joint a limited hinge with an actuator, every actuator on a named joint,
+    the root a free joint."""
+    J = mujoco.mjtObj.mjOBJ_JOINT
     groups = {k: spec.names(f"joints.{k}", ()) for k in
               ("left_leg", "right_leg", "waist", "left_arm", "right_arm")}
     for side in ("left_leg", "right_leg"):
@@ -586,7 +657,7 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
                     if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
     for k, names in groups.items():
         for n in names:
-            j = nid(J, n, "joint", f"joints.{k}")
+            j = _name2id(m, J, n, "joint", f"joints.{k}", mjcf_path)
             if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
                 raise RobotModelError(f"{mjcf_path}: joint {n!r} must be a hinge")
             if not m.jnt_limited[j]:
@@ -601,11 +672,40 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
             raise RobotModelError(f"{mjcf_path}: actuator {m.actuator(a).name!r} drives a "
                                   f"joint that the spec's [joints] does not name")
     root_joint = spec.get("joints.root", str)
-    rj = nid(J, root_joint, "joint", "joints.root")
+    rj = _name2id(m, J, root_joint, "joint", "joints.root", mjcf_path)
     if m.jnt_type[rj] != mujoco.mjtJoint.mjJNT_FREE:
         raise RobotModelError(f"{mjcf_path}: root joint {root_joint!r} must be a free joint")
+    return _Joints(groups=groups, names=joint_names, jid=jid, qadr=qadr, dadr=dadr, aid=aid,
+                   jrange=jrange, root_joint=root_joint, rj=rj)
 
-    # ---- bodies, sites, sensors ------------------------------------------------------
+
+class _Frames(NamedTuple):
+    """The spec's bodies, sites, sensors and floor geom, by name and id."""
+
+    root_body: str
+    torso_body: str
+    sole_bodies: tuple
+    fall_bodies: tuple
+    body_id: dict
+    sole_sites: tuple
+    push_site: str
+    imu_site: str
+    site_id: dict
+    sensors: dict
+    sensor_adr: dict
+    sensor_dim: dict
+    floor_name: str
+    floor: int
+
+
+def _frames(m, spec: "_Spec", joints: _Joints, spec_path: Path, mjcf_path: Path) -> _Frames:
+    """The spec's [bodies], [sites] and [sensors] resolved in the model (the root joint on
+    the root body)."""
+    B, S = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE
+
+    def nid(obj, name, what, field):
+        return _name2id(m, obj, name, what, field, mjcf_path)
+
     body_fields = {"bodies.root": spec.get("bodies.root", str),
                    "bodies.torso": spec.get("bodies.torso", str),
                    "bodies.sole_left": spec.get("bodies.sole_left", str),
@@ -614,8 +714,8 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     body_id = {n: nid(B, n, "body", f) for f, n in body_fields.items()}
     body_id.update({n: nid(B, n, "body", "bodies.fall") for n in fall_bodies})
     sole_bodies = (body_fields["bodies.sole_left"], body_fields["bodies.sole_right"])
-    if int(m.jnt_bodyid[rj]) != body_id[body_fields["bodies.root"]]:
-        raise RobotModelError(f"{mjcf_path}: root joint {root_joint!r} is not on body "
+    if int(m.jnt_bodyid[joints.rj]) != body_id[body_fields["bodies.root"]]:
+        raise RobotModelError(f"{mjcf_path}: root joint {joints.root_joint!r} is not on body "
                               f"{body_fields['bodies.root']!r}")
 
     site_fields = {f"sites.{k}": spec.get(f"sites.{k}", str)
@@ -632,8 +732,27 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
 
     floor_name = spec.get("bodies.floor_geom", str)
     floor = nid(mujoco.mjtObj.mjOBJ_GEOM, floor_name, "geom", "bodies.floor_geom")
+    return _Frames(root_body=body_fields["bodies.root"], torso_body=body_fields["bodies.torso"],
+                   sole_bodies=sole_bodies, fall_bodies=fall_bodies, body_id=body_id,
+                   sole_sites=sole_sites, push_site=site_fields["sites.push"],
+                   imu_site=site_fields["sites.imu"], site_id=site_id, sensors=sensors,
+                   sensor_adr=sensor_adr, sensor_dim=sensor_dim, floor_name=floor_name,
+                   floor=floor)
 
-    # ---- contact filtering -----------------------------------------------------------
+
+class _Contacts(NamedTuple):
+    """Geom ids: the robot's (not the world body's), each sole's and the fall bodies' that
+    can touch the floor."""
+
+    robot_geoms: list
+    sole_ids: tuple
+    fall_ids: list
+
+
+def _contact_geoms(m, frames: _Frames, spec_path: Path, mjcf_path: Path) -> _Contacts:
+    """Contact filtering: only sole and fall bodies touch the floor (each sole with some
+    geom), no robot geom pair can collide."""
+    floor, sole_bodies, fall_bodies = frames.floor, frames.sole_bodies, frames.fall_bodies
     pairs = {(int(m.pair_geom1[i]), int(m.pair_geom2[i])) for i in range(m.npair)}
     robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
     touches_floor = [g for g in robot_geoms
@@ -661,21 +780,25 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
                 raise RobotModelError(
                     f"{mjcf_path}: robot geoms {m.geom(g1).name or g1!r} and "
                     f"{m.geom(g2).name or g2!r} can collide (self-collision must be off)")
+    return _Contacts(robot_geoms=robot_geoms, sole_ids=sole_ids, fall_ids=fall_ids)
 
-    # ---- postures --------------------------------------------------------------------
+
+def _postures(m, spec: "_Spec", joints: _Joints, spec_path: Path, mjcf_path: Path):
+    """``(nominal, fall)`` postures (joint name -> rad) within the joint ranges; the
+    nominal one complete, the fall one the nominal where it names no joint."""
     def check_posture(table: str, posture: dict[str, float], complete: bool) -> None:
         for n, v in posture.items():
-            if n not in joint_names:
-                if mujoco.mj_name2id(m, J, n) < 0:
+            if n not in joints.names:
+                if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) < 0:
                     raise RobotModelError(
                         f"spec field {table}.{n} names joint {n!r}, which {mjcf_path} lacks")
                 raise RobotModelError(f"{spec_path}: {table}.{n}: joint {n!r} is not listed "
                                       f"in [joints]")
-            lo, hi = jrange[joint_names.index(n)]
+            lo, hi = joints.jrange[joints.names.index(n)]
             check_range(None, f"{spec_path}: {table}.{n}", v, float(lo), float(hi), unit="rad",
                         what="", as_written=True, hint=f" (the joint range of {mjcf_path.name})")
         if complete:
-            missing = [n for n in joint_names if n not in posture]
+            missing = [n for n in joints.names if n not in posture]
             if missing:
                 raise RobotModelError(f"{spec_path}: [{table}] lacks joints {missing}")
 
@@ -683,87 +806,87 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     check_posture("nominal", nominal, complete=True)
     fall = spec.posture("fall")
     check_posture("fall", fall, complete=False)
-    fall = {**nominal, **fall}
+    return nominal, {**nominal, **fall}
 
-    # ---- targets ---------------------------------------------------------------------
+
+def _theta_lim(spec: "_Spec", joints: _Joints, spec_path: Path) -> float:
+    """The root tilt limit (rad), inside every waist joint's range."""
     theta_lim = spec.positive("theta_lim")
-    for n in groups["waist"]:
-        lo, hi = jrange[joint_names.index(n)]
+    for n in joints.groups["waist"]:
+        lo, hi = joints.jrange[joints.names.index(n)]
         if not (lo <= -theta_lim and theta_lim <= hi):
             raise ConfigError(f"{spec_path}: theta_lim = {theta_lim} rad must lie inside the "
                               f"range [{lo}, {hi}] of waist joint {n!r}")
-    sole = SoleGeometry(front=spec.positive("sole.front"), rear=spec.positive("sole.back"),
+    return theta_lim
+
+
+def _sole(spec: "_Spec") -> SoleGeometry:
+    """The spec's [sole] (m; ``back`` is :class:`SoleGeometry`'s ``rear``)."""
+    return SoleGeometry(front=spec.positive("sole.front"), rear=spec.positive("sole.back"),
                         inner=spec.positive("sole.inner"), outer=spec.positive("sole.outer"),
                         ankle_x=spec.get("sole.ankle_x", float, 0.0),
                         ankle_height=spec.get("sole.ankle_height", float, 0.0))
 
-    controller, loop = _tuning_tables(spec, spec_path)
 
-    # ---- nominal state ---------------------------------------------------------------
-    root_adr = int(m.jnt_qposadr[rj])
+class _NominalState(NamedTuple):
+    """The nominal posture on the floor: root qpos address, qpos0, servo targets (nominal
+    and fall), COG height (m), rotational inertia about the COM (kg m^2) and the height of
+    the straight-legged robot (m)."""
+
+    root_adr: int
+    qpos0: np.ndarray
+    ctrl0: np.ndarray
+    ctrl_fall: np.ndarray
+    model_com_height: float
+    model_am_inertia: tuple
+    model_height: float
+
+
+def _nominal_state(m, joints: _Joints, frames: _Frames, contacts: _Contacts, nominal,
+                   fall) -> _NominalState:
+    """The start state: the nominal posture with its soles on the floor, and what the model
+    says of it."""
+    root_adr = int(m.jnt_qposadr[joints.rj])
+    site_id, sole_sites = frames.site_id, frames.sole_sites
     sole_site_ids = (site_id[sole_sites[0]], site_id[sole_sites[1]])
     q = np.array(m.qpos0, dtype=float)
     for n, v in nominal.items():
-        q[qadr[joint_names.index(n)]] = v
+        q[joints.qadr[joints.names.index(n)]] = v
     qpos0 = _place_on_floor(m, q, root_adr, sole_site_ids)
 
     ctrl0 = np.zeros(m.nu)
     ctrl_fall = np.zeros(m.nu)
-    for i, n in enumerate(joint_names):
-        ctrl0[aid[i]] = nominal[n]
-        ctrl_fall[aid[i]] = fall[n]
+    for i, n in enumerate(joints.names):
+        ctrl0[joints.aid[i]] = nominal[n]
+        ctrl_fall[joints.aid[i]] = fall[n]
 
     d = mujoco.MjData(m)
     d.qpos[:] = qpos0
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
-    root_b = body_id[body_fields["bodies.root"]]
+    root_b = frames.body_id[frames.root_body]
     model_com_height = float(d.subtree_com[root_b, 2])
     model_am_inertia = _inertia_about_com(m, d)
     # height: straight legs (every named joint at 0), soles on the floor
     d.qpos[:] = _place_on_floor(m, np.array(m.qpos0, dtype=float), root_adr, sole_site_ids)
     mujoco.mj_kinematics(m, d)
-    model_height = max(_geom_top_z(m, d, g) for g in robot_geoms)
+    model_height = max(_geom_top_z(m, d, g) for g in contacts.robot_geoms)
+    return _NominalState(root_adr=root_adr, qpos0=qpos0, ctrl0=ctrl0, ctrl_fall=ctrl_fall,
+                         model_com_height=model_com_height, model_am_inertia=model_am_inertia,
+                         model_height=model_height)
 
-    # The spec's mass is the robot's published figure; a model far from it is a wrong
-    # MJCF (or spec), and the controller would plan with the wrong weight.
+
+def _mass(spec: "_Spec", m, spec_path: Path, mjcf_path: Path) -> tuple[float, float]:
+    """``(spec mass, model mass)`` in kg. The spec's mass is the robot's published figure;
+    a model far from it is a wrong MJCF (or spec), and the controller would plan with the
+    wrong weight."""
     mass, model_mass = spec.positive("mass"), float(m.body_mass.sum())
     if abs(mass - model_mass) > MASS_TOLERANCE * model_mass:
         raise RobotModelError(
             f"{spec_path}: mass = {mass:g} kg, but the bodies of {mjcf_path.name} weigh "
             f"{model_mass:.4g} kg: they must agree within {MASS_TOLERANCE:.0%} (fix the "
             f"spec's mass or the MJCF's body masses)")
-
-    return Robot(
-        name=spec.get("name", str), description=spec.get("description", str, ""),
-        spec_path=spec_path, mjcf_path=mjcf_path,
-        mass=mass, height=spec.positive("height"),
-        com_height=spec.positive("com_height"), foot_width=spec.positive("foot_width"),
-        theta_lim=theta_lim,
-        root_body=body_fields["bodies.root"], torso_body=body_fields["bodies.torso"],
-        root_joint=root_joint, floor_geom=floor_name,
-        sole_bodies=sole_bodies, fall_bodies=fall_bodies, sole_sites=sole_sites,
-        push_site=site_fields["sites.push"], imu_site=site_fields["sites.imu"],
-        sensors=types.MappingProxyType(sensors),
-        left_leg=groups["left_leg"], right_leg=groups["right_leg"], waist=groups["waist"],
-        left_arm=groups["left_arm"], right_arm=groups["right_arm"],
-        sole=sole,
-        nominal_posture=types.MappingProxyType(nominal),
-        fall_posture=types.MappingProxyType(fall),
-        solver=solver, controller=types.MappingProxyType(controller),
-        loop=types.MappingProxyType(loop), mj_model=m,
-        joint_names=joint_names, joint_id=_ro(jid), qpos_adr=_ro(qadr), dof_adr=_ro(dadr),
-        actuator_id=_ro(aid), jnt_range=_ro(jrange, float),
-        root_qpos_adr=root_adr, root_dof_adr=int(m.jnt_dofadr[rj]),
-        body_id=types.MappingProxyType(body_id), site_id=types.MappingProxyType(site_id),
-        sensor_adr=types.MappingProxyType(sensor_adr),
-        sensor_dim=types.MappingProxyType(sensor_dim),
-        floor_geom_id=floor,
-        sole_geom_ids=(_ro(sole_ids[0]), _ro(sole_ids[1])), fall_geom_ids=_ro(fall_ids),
-        qpos0=_ro(qpos0, float), ctrl0=_ro(ctrl0, float), ctrl_fall=_ro(ctrl_fall, float),
-        model_mass=model_mass, model_height=model_height,
-        model_com_height=model_com_height, model_am_inertia=model_am_inertia,
-    )
+    return mass, model_mass
 
 
 def _inertia_about_com(m, d) -> tuple:
