@@ -1155,26 +1155,49 @@ def check_robot(path: str | Path) -> list[CheckItem]:
     return items
 
 
-def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckItem]:
-    items: list[CheckItem] = []
-    add = items.append
-    B, J, S, G = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE,
-                  mujoco.mjtObj.mjOBJ_GEOM)
+class _ModelCheck:
+    """What :func:`_check_model`'s steps share: the model, its data at qpos0 (joint axes in
+    the world frame), the spec's data and the items so far."""
 
-    def named(obj, key: str, what: str) -> int:
+    def __init__(self, m: mujoco.MjModel, data: dict, has_spec: bool):
+        self.m, self.data, self.has_spec = m, data, has_spec
+        self.items: list[CheckItem] = []
+        self.add = self.items.append
+        self.d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, self.d)  # joints at zero (qpos0): axes in the world frame
+
+    def named(self, obj, key: str, what: str) -> int:
         """id of the object the spec's ``key`` names; a fail item if absent (-1)."""
-        n = _get(data, key)
+        n = _get(self.data, key)
         if not isinstance(n, str):
             return -1
-        i = mujoco.mj_name2id(m, obj, n)
+        i = mujoco.mj_name2id(self.m, obj, n)
         if i < 0:
-            add(CheckItem(key, "fail", f"{what} {n!r} is not in the MJCF"))
+            self.add(CheckItem(key, "fail", f"{what} {n!r} is not in the MJCF"))
         return i
 
-    d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)  # joints at zero (qpos0): axes in the world frame
 
-    # ---- floor -----------------------------------------------------------------------
+def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckItem]:
+    """The check items of a model (and its spec's ``data`` where ``has_spec``), in order:
+    floor, root, legs, joints, actuators, contacts, sites and sensors, postures and mass."""
+    c = _ModelCheck(m, data, has_spec)
+    floor = _check_floor(c)
+    root_b = _check_root(c)
+    if root_b < 0:
+        return c.items
+    feet, all_named = _check_legs(c, root_b)
+    all_named = _check_joints(c, all_named)
+    _check_actuators(c, all_named)
+    _check_contacts(c, floor, feet)
+    _check_sites_sensors(c)
+    _check_postures_mass(c, all_named)
+    return c.items
+
+
+def _check_floor(c: _ModelCheck) -> int:
+    """The floor: a plane on the world body. Returns its geom id (-1: none)."""
+    m, has_spec, add, named = c.m, c.has_spec, c.add, c.named
+    G = mujoco.mjtObj.mjOBJ_GEOM
     planes = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0
               and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE]
     floor = named(G, "bodies.floor_geom", "floor geom") if has_spec else \
@@ -1188,8 +1211,14 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         add(CheckItem("floor", "fail", "no plane geom on the world body",
                       '<geom name="floor" type="plane" size="0 0 0.05" contype="1" '
                       'conaffinity="0"/>  (in <worldbody>)'))
+    return floor
 
-    # ---- root ------------------------------------------------------------------------
+
+def _check_root(c: _ModelCheck) -> int:
+    """The root: a free joint on the root body. Returns the root body's id (-1: none)."""
+    m, has_spec, add, named = c.m, c.has_spec, c.add, c.named
+    B = mujoco.mjtObj.mjOBJ_BODY
+    J = mujoco.mjtObj.mjOBJ_JOINT
     free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     root_j = named(J, "joints.root", "joint") if has_spec else (free[0] if free else -1)
     root_b = named(B, "bodies.root", "body") if has_spec else \
@@ -1203,10 +1232,15 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
     elif not has_spec:
         add(CheckItem("root joint", "fail", "no free joint: the robot must float",
                       '<freejoint name="root"/>  (in the pelvis body)'))
-    if root_b < 0:
-        return items
+    return root_b
 
-    # ---- feet and legs ---------------------------------------------------------------
+
+def _check_legs(c: _ModelCheck, root_b: int) -> tuple[dict, list[int]]:
+    """Feet and legs: each foot below the root through the 6 leg hinges, by role and
+    axis. Returns the feet's body ids by side and the legs' joint ids."""
+    m, d, data, has_spec, add, named = c.m, c.d, c.data, c.has_spec, c.add, c.named
+    B = mujoco.mjtObj.mjOBJ_BODY
+    J = mujoco.mjtObj.mjOBJ_JOINT
     def lowest_body(side: int) -> int:
         best, z_best = -1, np.inf
         for g in range(m.ngeom):
@@ -1296,8 +1330,14 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         else:
             add(CheckItem(item, "warn", f"{roles}: {'; '.join(bad)}",
                           hint or (suggest if not has_spec else "")))
+    return feet, all_named
 
-    # ---- the other named joints ------------------------------------------------------
+
+def _check_joints(c: _ModelCheck, all_named: list[int]) -> list[int]:
+    """The other named joints (without a spec: every hinge) limited hinges; theta_lim
+    inside the waist's ranges. Returns every named joint's id."""
+    m, data, has_spec, add, named = c.m, c.data, c.has_spec, c.add, c.named
+    J = mujoco.mjtObj.mjOBJ_JOINT
     if has_spec:
         for k in ("waist", "left_arm", "right_arm"):
             names = _get(data, f"joints.{k}") or []
@@ -1322,8 +1362,12 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         add(CheckItem("theta_lim", "fail" if out else "pass",
                       f"theta_lim = {tl} rad lies outside the range of {out}" if out
                       else f"theta_lim = {tl} rad lies inside every waist range"))
+    return all_named
 
-    # ---- actuators -------------------------------------------------------------------
+
+def _check_actuators(c: _ModelCheck, all_named: list[int]) -> None:
+    """One position servo per named joint, no other actuator, ctrlrange = joint range."""
+    m, has_spec, add, named = c.m, c.has_spec, c.add, c.named
     servo, others = {}, []
     for a in range(m.nu):
         kind = _actuator_kind(m, a)
@@ -1362,7 +1406,13 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         add(CheckItem("servo ctrlrange", "warn", f"ctrlrange differs from the joint range: "
                       f"{nolim}", 'inheritrange="1" on the <position> servos'))
 
-    # ---- contacts --------------------------------------------------------------------
+
+def _check_contacts(c: _ModelCheck, floor: int, feet: dict) -> None:
+    """Contacts: 4 coplanar corner spheres per sole matching the spec's [sole], only sole
+    and fall bodies on the floor, no mesh collisions, no self-collision."""
+    m, d, data, has_spec, add, named = c.m, c.d, c.data, c.has_spec, c.add, c.named
+    B = mujoco.mjtObj.mjOBJ_BODY
+    S = mujoco.mjtObj.mjOBJ_SITE
     pairs = {(int(m.pair_geom1[i]), int(m.pair_geom2[i])) for i in range(m.npair)}
     robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
 
@@ -1473,7 +1523,11 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
     else:
         add(CheckItem("self-collision", "pass", "no two robot geoms can collide"))
 
-    # ---- sites and sensors -----------------------------------------------------------
+
+def _check_sites_sensors(c: _ModelCheck) -> None:
+    """The push and IMU sites, the IMU's sensors on its site."""
+    m, data, has_spec, add, named = c.m, c.data, c.has_spec, c.add, c.named
+    S = mujoco.mjtObj.mjOBJ_SITE
     if has_spec:
         for k in ("push", "imu"):
             i = named(S, f"sites.{k}", "site")
@@ -1510,7 +1564,11 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
                       'name="imu_acc" site="imu"/><framequat name="imu_quat" objtype="site" '
                       'objname="imu"/></sensor>' if miss else ""))
 
-    # ---- postures and targets ----------------------------------------------------------
+
+def _check_postures_mass(c: _ModelCheck, all_named: list[int]) -> None:
+    """The [nominal] (complete) and [fall] postures within the joint ranges; the spec's
+    mass against the MJCF's."""
+    m, data, has_spec, add, named = c.m, c.data, c.has_spec, c.add, c.named
     if has_spec:
         jn = {m.joint(j).name: j for j in all_named}
         for table, complete in (("nominal", True), ("fall", False)):
@@ -1539,7 +1597,6 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
                       "" if ok else "the controller's LIPM uses the spec's mass; make them agree"))
     else:
         add(CheckItem("mass", "pass", f"MJCF {mass:.2f} kg (spec mass = {mass:.1f})"))
-    return items
 
 
 def format_check(items: list[CheckItem]) -> str:
