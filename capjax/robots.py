@@ -1655,6 +1655,47 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
         sp = mujoco.MjSpec.from_file(str(src))
     except ValueError as e:
         raise RobotModelError(f"{src}: MuJoCo could not compile it: {e}") from e
+    lay = _humanoid_layout(m, src)
+    edits = _convert_spec(sp, m, src, lay, kp_per_kg)
+    try:
+        m2 = sp.compile()
+    except ValueError as e:
+        raise RobotModelError(f"{src}: the converted model does not compile: {e}") from e
+    xml_path = out / f"{name}.xml"
+    xml_path.write_text(sp.to_xml())
+    text = _converted_spec_text(m, m2, src, out, name, xml_path, lay, edits)
+    spec_path = out / "spec.toml"
+    spec_path.write_text(text)
+    # (the heights are the converted model's, which load_robot measures)
+    rob = load_robot(spec_path)
+    text = text.replace("height = 1.0             # m, replaced below by the model's value",
+                        f"height = {rob.model_height:.3f}   # m, the model's (straight legs)")
+    text = text.replace("com_height = 0.5         # m, replaced below by the model's value",
+                        f"com_height = {rob.model_com_height:.3f}   # m, the model's, nominal")
+    spec_path.write_text(text)
+    return spec_path
+
+
+# convert_robot's steps: the humanoid's layout found on the compiled model, the edits on
+# its MjSpec, the spec.toml of the converted model.
+
+class _Layout(NamedTuple):
+    """A humanoid's parts (ids in the source model): root joint and body, the feet (the
+    lowest body on either side), each leg's 6 hinges in LEG_JOINT_ORDER, the torso, the
+    waist and arm hinges, the total mass (kg)."""
+
+    root_j: int
+    root_b: int
+    feet: dict
+    legs: dict
+    torso: int
+    waist: list
+    arms: dict
+    mass: float
+
+
+def _humanoid_layout(m, src: Path) -> _Layout:
+    """Analysis on the compiled model: feet, legs (by their axes), torso, waist, arms."""
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
@@ -1663,7 +1704,6 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     root_j = free[0]
     root_b = int(m.jnt_bodyid[root_j])
 
-    # ---- analysis on the compiled model --------------------------------------------------
     def lowest(side: int) -> int:
         best, zb = -1, np.inf
         for g in range(m.ngeom):
@@ -1723,33 +1763,53 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     arms = {"left": [j for j in rest if d.xanchor[j, 1] - d.xpos[root_b, 1] > 0.01],
             "right": [j for j in rest if d.xanchor[j, 1] - d.xpos[root_b, 1] < -0.01]}
     waist += [j for j in rest if j not in arms["left"] and j not in arms["right"]]
-    mass = float(m.body_mass.sum())
+    return _Layout(root_j=root_j, root_b=root_b, feet=feet, legs=legs, torso=torso,
+                   waist=waist, arms=arms, mass=float(m.body_mass.sum()))
 
-    def force_limit(j: int) -> float:
-        lim = 0.0
-        for a in range(m.nu):
-            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j:
-                if m.actuator_forcelimited[a]:
-                    lim = max(lim, float(np.abs(m.actuator_forcerange[a]).max()))
-                elif m.actuator_ctrllimited[a]:
-                    g = m.actuator_gainprm[a, 0] or 1.0
-                    lim = max(lim, float(np.abs(m.actuator_ctrlrange[a] * g
-                                                * m.actuator_gear[a, 0]).max()))
-        if m.jnt_actfrclimited[j]:
-            lim = lim or float(np.abs(m.jnt_actfrcrange[j]).max())
-        return lim or 2.0 * mass * 9.81 * 0.2  # nothing given: twice the body weight x 0.2 m
 
-    def role(j: int) -> str:
-        for v in legs.values():
-            if j in v:
-                return LEG_JOINT_ORDER[v.index(j)]
-        return "waist" if j in waist else "other"
+def _force_limit(m, j: int, mass: float) -> float:
+    """N m: the largest torque of joint ``j``'s old actuators, else its actuatorfrcrange."""
+    lim = 0.0
+    for a in range(m.nu):
+        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j:
+            if m.actuator_forcelimited[a]:
+                lim = max(lim, float(np.abs(m.actuator_forcerange[a]).max()))
+            elif m.actuator_ctrllimited[a]:
+                g = m.actuator_gainprm[a, 0] or 1.0
+                lim = max(lim, float(np.abs(m.actuator_ctrlrange[a] * g
+                                            * m.actuator_gear[a, 0]).max()))
+    if m.jnt_actfrclimited[j]:
+        lim = lim or float(np.abs(m.jnt_actfrcrange[j]).max())
+    return lim or 2.0 * mass * 9.81 * 0.2  # nothing given: twice the body weight x 0.2 m
 
-    # ---- edits on the spec -------------------------------------------------------------------
+
+def _role(lay: _Layout, j: int) -> str:
+    """Joint ``j``'s role: a LEG_JOINT_ORDER name, "waist" or "other"."""
+    for v in lay.legs.values():
+        if j in v:
+            return LEG_JOINT_ORDER[v.index(j)]
+    return "waist" if j in lay.waist else "other"
+
+
+class _Edits(NamedTuple):
+    """What the conversion named: the root joint, the floor geom, each sole site, the fall
+    bodies and the servo-driven joints (ids in the source model, spec order)."""
+
+    root_name: str
+    floor_name: str
+    sole_sites: dict
+    fall: list
+    named: list
+
+
+def _convert_spec(sp, m, src: Path, lay: _Layout, kp_per_kg: float) -> _Edits:
+    """The edits on the source's MjSpec (in place): asset paths, contacts, floor, sole
+    spheres and sites, fall spheres, position servos, the IMU and push sites, sensors."""
+    root_b, torso, feet, mass = lay.root_b, lay.torso, lay.feet, lay.mass
     for attr in ("meshdir", "texturedir"):  # the converted file lives elsewhere
         v = getattr(sp, attr)
         setattr(sp, attr, str((src.parent / v).resolve()) if v else str(src.parent))
-    root_name = m.joint(root_j).name
+    root_name = m.joint(lay.root_j).name
     if not root_name:  # the spec must name it
         root_name = "root"
         (fj,) = [j for j in sp.joints if j.type == mujoco.mjtJoint.mjJNT_FREE and not j.name][:1]
@@ -1791,12 +1851,13 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
                              density=0.0, group=3)
     for a in list(sp.actuators):
         sp.delete(a)
-    named = [*legs["left"], *legs["right"], *waist, *arms["left"], *arms["right"]]
+    named = [*lay.legs["left"], *lay.legs["right"], *lay.waist, *lay.arms["left"],
+             *lay.arms["right"]]
     jspec = {j.name: j for j in sp.joints}
     for j in named:
         jn = m.joint(j).name
-        kp = float(round(kp_per_kg * mass * _KP_SHARE[role(j)]))
-        fl = force_limit(j)
+        kp = float(round(kp_per_kg * mass * _KP_SHARE[_role(lay, j)]))
+        fl = _force_limit(m, j, mass)
         a = sp.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a.set_to_position(kp=kp, kv=kp / 50.0)
         a.inheritrange = 1.0
@@ -1813,14 +1874,16 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
                        ("imu_quat", S.mjSENS_FRAMEQUAT)):
         sp.add_sensor(name=sname, type=typ, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
     sp.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    try:
-        m2 = sp.compile()
-    except ValueError as e:
-        raise RobotModelError(f"{src}: the converted model does not compile: {e}") from e
-    xml_path = out / f"{name}.xml"
-    xml_path.write_text(sp.to_xml())
+    return _Edits(root_name=root_name, floor_name=floor.name, sole_sites=sole_sites,
+                  fall=fall, named=named)
 
-    # ---- spec.toml from the converted model --------------------------------------------------
+
+def _converted_spec_text(m, m2, src: Path, out: Path, name: str, xml_path: Path,
+                         lay: _Layout, edits: _Edits) -> str:
+    """spec.toml of the converted model ``m2`` (the heights placeholders, which
+    convert_robot replaces by what load_robot measures)."""
+    feet, legs, waist, arms = lay.feet, lay.legs, lay.waist, lay.arms
+    sole_sites, fall = edits.sole_sites, edits.fall
     d2 = mujoco.MjData(m2)
     mujoco.mj_kinematics(m2, d2)
     sid = [mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_SITE, sole_sites[s]) for s in feet]
@@ -1831,8 +1894,8 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
 
     def posture() -> dict[str, float]:
         post = {}
-        for j in named:
-            v = {"hip_pitch": -0.25, "knee": 0.5, "ankle_pitch": -0.25}.get(role(j), 0.0)
+        for j in edits.named:
+            v = {"hip_pitch": -0.25, "knee": 0.5, "ankle_pitch": -0.25}.get(_role(lay, j), 0.0)
             lo_, hi_ = m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf)
             post[m.joint(j).name] = float(np.clip(v, lo_, hi_))
         return post
@@ -1841,28 +1904,28 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     theta = 0.3 if not wr else float(min(0.3, 0.8 * min(min(-a, b) for a, b in wr)))
     q = lambda names: "[" + ", ".join(f'"{m.joint(j).name}"' for j in names) + "]"  # noqa: E731
     nominal = posture()
-    text = f'''# Converted by capjax.robots.convert_robot from {src}: a first draft.
+    return f'''# Converted by capjax.robots.convert_robot from {src}: a first draft.
 # Check it with `capjax robot check {out}`, then review the servo gains, the nominal
 # posture and the fall bodies (robots/README.md, 'Bringing your own robot').
 name = "{name}"
 mjcf = "{xml_path.name}"
 description = "converted from {src.name}"
-mass = {mass:.3f}          # kg, the MJCF's total
+mass = {lay.mass:.3f}          # kg, the MJCF's total
 height = 1.0             # m, replaced below by the model's value
 com_height = 0.5         # m, replaced below by the model's value
 foot_width = {abs(d2.site_xpos[sid[0], 1] - d2.site_xpos[sid[1], 1]):.4f}
 theta_lim = {max(theta, 0.01):.3f}       # rad, inside every waist range
 
 [bodies]
-root = "{m.body(root_b).name}"
-torso = "{m.body(torso).name}"
+root = "{m.body(lay.root_b).name}"
+torso = "{m.body(lay.torso).name}"
 sole_left = "{m.body(feet['left']).name}"
 sole_right = "{m.body(feet['right']).name}"
-floor_geom = "{floor.name}"
+floor_geom = "{edits.floor_name}"
 fall = [{", ".join(f'"{b}"' for b in fall)}]
 
 [joints]
-root = "{root_name}"
+root = "{edits.root_name}"
 left_leg = {q(legs["left"])}
 right_leg = {q(legs["right"])}
 waist = {q(waist)}
@@ -1890,12 +1953,3 @@ ankle_height = {rel[2]:.4f}
 
 [nominal]  # rad: knees bent, hip and ankle pitch half of it (+y axes); check and adjust
 ''' + "".join(f"{k} = {v:g}\n" for k, v in nominal.items())
-    spec_path = out / "spec.toml"
-    spec_path.write_text(text)
-    rob = load_robot(spec_path)
-    text = text.replace("height = 1.0             # m, replaced below by the model's value",
-                        f"height = {rob.model_height:.3f}   # m, the model's (straight legs)")
-    text = text.replace("com_height = 0.5         # m, replaced below by the model's value",
-                        f"com_height = {rob.model_com_height:.3f}   # m, the model's, nominal")
-    spec_path.write_text(text)
-    return spec_path
