@@ -20,6 +20,12 @@ Per control tick (``MjxConfig.decimation`` physics steps of the robot's timestep
    minimum-jerk interpolation over ``fall_motion_time`` (1 s, Sec. IV-A);
 6. the push, as an external force on the torso at ``Push.height``.
 
+Each step is a module-level stage function, called in this order by :func:`tick`
+(:func:`estimate`, :func:`plan`, :func:`com_reference`, :func:`foot_references`,
+:func:`stabilise`, :func:`momentum_reference`, :func:`solve_ik`, :func:`fall_motion`,
+:func:`push_wrench`, :func:`step_physics`, :func:`record`), each under the JAX name
+scope ``capjax/<stage>`` so that a profile names it.
+
 Angular momentum, as the robot realises it (Sec. III-D.2). The momentum task's reference
 integrates the commanded torque (Eq. 35) and is pulled to the *measured* centroidal
 momentum (``A_G(q) qvel`` of the MJX state; ``am_follow``); the IK target leads it by the
@@ -961,7 +967,8 @@ def step_physics(config: MjxConfig, c: RolloutConsts, d, ctrl, xfrc, sense) -> S
     ``decimation`` physics steps of the simulated robot."""
     from capjax._mjx import mjx
     ctrl_act, sense = perturb.delay_ctrl(ctrl, sense)
-    d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype), xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
+    d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype),
+                  xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
     def phys(dd, _):
         # (the robot's model errors enter JAX's step; Warp's model is fixed)
