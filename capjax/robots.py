@@ -33,11 +33,13 @@ import tomllib
 import types
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
+from capjax import params
+from capjax._check import check_range
 from capjax.errors import ConfigError, RobotModelError
 
 __all__ = [
@@ -126,13 +128,10 @@ class SolverSettings:
     sensors: bool = False
 
     def __post_init__(self) -> None:
-        if not self.timestep > 0.0:
-            raise ConfigError(f"SolverSettings.timestep = {self.timestep} s must be > 0")
-        if self.iterations < 1:
-            raise ConfigError(f"SolverSettings.iterations = {self.iterations} must be >= 1")
-        if self.ls_iterations < 1:
-            raise ConfigError(
-                f"SolverSettings.ls_iterations = {self.ls_iterations} must be >= 1")
+        for k, lo, lo_open, unit in (("timestep", 0.0, True, "s"), ("iterations", 1, False, ""),
+                                     ("ls_iterations", 1, False, "")):
+            check_range("SolverSettings", k, getattr(self, k), lo, lo_open=lo_open, unit=unit,
+                        what="", relation=True, as_written=True)
         if self.solver.lower() not in _SOLVERS:
             raise ConfigError(
                 f"SolverSettings.solver = {self.solver!r} must be one of {sorted(_SOLVERS)}")
@@ -155,18 +154,20 @@ class SolverSettings:
 # Robot
 # --------------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True)
-class SoleGeometry:
-    """Sole rectangle in the sole-site frame (m); ``inner`` points to the other foot.
+class SoleGeometry(params.SoleGeometry):
+    """A robot's sole: the controller's :class:`capjax.params.SoleGeometry` (the rectangle
+    in the sole-site frame, m; ``inner`` points to the other foot; ``rear`` is the robot
+    spec file's ``sole.back``; the ZMP margins are the controller's defaults) plus where
+    the ankle axis is. Not a pytree: :meth:`controller_sole` is the controller's part."""
 
-    The extents are named as :class:`capjax.params.SoleGeometry`'s (``rear`` is the robot
-    spec file's ``sole.back``)."""
+    # (keyword-only: positional arguments stay the base class's)
+    ankle_x: float = dataclasses.field(default=0.0, kw_only=True)  # m, in the sole-site frame
+    ankle_height: float = dataclasses.field(default=0.0, kw_only=True)  # m, above the sole bottom
 
-    front: float
-    rear: float
-    inner: float
-    outer: float
-    ankle_x: float = 0.0        # ankle axis x in the sole-site frame (m)
-    ankle_height: float = 0.0   # ankle axis height above the sole bottom (m)
+    def controller_sole(self) -> params.SoleGeometry:
+        """The controller's sole (every :class:`capjax.params.SoleGeometry` field, as floats)."""
+        return params.SoleGeometry(**{f.name: float(getattr(self, f.name))
+                                      for f in dataclasses.fields(params.SoleGeometry)})
 
     def rect(self, side: str) -> tuple[float, float, float, float]:
         """``(x_min, x_max, y_min, y_max)`` of the sole of ``side`` ("left"/"right")."""
@@ -427,8 +428,8 @@ class _Spec:
 
     def positive(self, key: str) -> float:
         v = self.get(key, float)
-        if not v > 0.0:
-            raise ConfigError(f"{self.path}: {key} = {v} must be > 0")
+        check_range(None, f"{self.path}: {key}", v, 0.0, lo_open=True, what="", relation=True,
+                    as_written=True)
         return v
 
     def names(self, key: str, default: Any = ...) -> tuple[str, ...]:
@@ -484,8 +485,8 @@ def _tuning_tables(spec: "_Spec", spec_path: Path) -> tuple[dict, dict]:
             raise RobotModelError(f"{spec_path}: [loop].{k} is unknown (allowed: {list(LOOP_KEYS)})")
     loop = {k: _number(spec_path, f"loop.{k}", v) for k, v in loop.items()}
     for k, v in loop.items():
-        if not v >= 0.0:
-            raise ConfigError(f"{spec_path}: loop.{k} = {v} must be >= 0")
+        check_range(None, f"{spec_path}: loop.{k}", v, 0.0, what="", relation=True,
+                    as_written=True)
     return out, loop
 
 
@@ -548,14 +549,69 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
             geoms that can collide with each other.
         ConfigError: a posture outside a joint range; a non-positive target.
     """
+    spec_path, spec = _read_spec(name_or_path)
+    solver = SolverSettings() if solver is None else solver
+    mjcf_path, m = _build_model(spec, spec_path, solver)
+    joints = _joints(m, spec, spec_path, mjcf_path)
+    frames = _frames(m, spec, joints, spec_path, mjcf_path)
+    contacts = _contact_geoms(m, frames, spec_path, mjcf_path)
+    nominal, fall = _postures(m, spec, joints, spec_path, mjcf_path)
+    theta_lim = _theta_lim(spec, joints, spec_path)
+    sole = _sole(spec)
+    controller, loop = _tuning_tables(spec, spec_path)
+    state = _nominal_state(m, joints, frames, contacts, nominal, fall)
+    mass, model_mass = _mass(spec, m, spec_path, mjcf_path)
+    groups = joints.groups
+    return Robot(
+        name=spec.get("name", str), description=spec.get("description", str, ""),
+        spec_path=spec_path, mjcf_path=mjcf_path,
+        mass=mass, height=spec.positive("height"),
+        com_height=spec.positive("com_height"), foot_width=spec.positive("foot_width"),
+        theta_lim=theta_lim,
+        root_body=frames.root_body, torso_body=frames.torso_body,
+        root_joint=joints.root_joint, floor_geom=frames.floor_name,
+        sole_bodies=frames.sole_bodies, fall_bodies=frames.fall_bodies,
+        sole_sites=frames.sole_sites, push_site=frames.push_site, imu_site=frames.imu_site,
+        sensors=types.MappingProxyType(frames.sensors),
+        left_leg=groups["left_leg"], right_leg=groups["right_leg"], waist=groups["waist"],
+        left_arm=groups["left_arm"], right_arm=groups["right_arm"],
+        sole=sole,
+        nominal_posture=types.MappingProxyType(nominal),
+        fall_posture=types.MappingProxyType(fall),
+        solver=solver, controller=types.MappingProxyType(controller),
+        loop=types.MappingProxyType(loop), mj_model=m,
+        joint_names=joints.names, joint_id=_ro(joints.jid), qpos_adr=_ro(joints.qadr),
+        dof_adr=_ro(joints.dadr), actuator_id=_ro(joints.aid),
+        jnt_range=_ro(joints.jrange, float),
+        root_qpos_adr=state.root_adr, root_dof_adr=int(m.jnt_dofadr[joints.rj]),
+        body_id=types.MappingProxyType(frames.body_id),
+        site_id=types.MappingProxyType(frames.site_id),
+        sensor_adr=types.MappingProxyType(frames.sensor_adr),
+        sensor_dim=types.MappingProxyType(frames.sensor_dim),
+        floor_geom_id=frames.floor,
+        sole_geom_ids=(_ro(contacts.sole_ids[0]), _ro(contacts.sole_ids[1])),
+        fall_geom_ids=_ro(contacts.fall_ids),
+        qpos0=_ro(state.qpos0, float), ctrl0=_ro(state.ctrl0, float),
+        ctrl_fall=_ro(state.ctrl_fall, float),
+        model_mass=model_mass, model_height=state.model_height,
+        model_com_height=state.model_com_height, model_am_inertia=state.model_am_inertia,
+    )
+
+
+# load_robot's steps, in its order (each raises as load_robot's docstring says).
+
+def _read_spec(name_or_path) -> tuple[Path, "_Spec"]:
+    """The spec file's path and its parsed TOML."""
     spec_path = _resolve_spec_path(name_or_path)
     try:
         with open(spec_path, "rb") as f:
-            spec = _Spec(tomllib.load(f), spec_path)
+            return spec_path, _Spec(tomllib.load(f), spec_path)
     except tomllib.TOMLDecodeError as e:
         raise RobotModelError(f"{spec_path}: not valid TOML ({e})") from e
-    solver = SolverSettings() if solver is None else solver
 
+
+def _build_model(spec: "_Spec", spec_path: Path, solver: SolverSettings):
+    """``(mjcf_path, MjModel)``: the spec's MJCF compiled, ``solver`` written into it."""
     mjcf_path = (spec_path.parent / spec.get("mjcf", str)).resolve()
     if not mjcf_path.is_file():
         raise RobotModelError(f"{spec_path}: MJCF file {mjcf_path} does not exist")
@@ -564,13 +620,29 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     except ValueError as e:
         raise RobotModelError(f"{mjcf_path}: MuJoCo could not compile it: {e}") from e
     solver.apply(m)
+    return mjcf_path, m
 
-    def nid(obj, name, what, field):
-        return _name2id(m, obj, name, what, field, mjcf_path)
 
-    J, B, S = mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE
+class _Joints(NamedTuple):
+    """The spec's [joints] resolved in the model: groups (name -> joint names), names (all,
+    in group order) and per joint its id, qpos/dof address, actuator id and range (rad);
+    the root (free) joint's name and id."""
 
-    # ---- joints ----------------------------------------------------------------------
+    groups: dict
+    names: tuple
+    jid: list
+    qadr: list
+    dadr: list
+    aid: list
+    jrange: list
+    root_joint: str
+    rj: int
+
+
+def _joints(m, spec: "_Spec", spec_path: Path, mjcf_path: Path) -> _Joints:
+    """Every named joint a limited hinge with an actuator, every actuator on a named joint,
+    the root a free joint."""
+    J = mujoco.mjtObj.mjOBJ_JOINT
     groups = {k: spec.names(f"joints.{k}", ()) for k in
               ("left_leg", "right_leg", "waist", "left_arm", "right_arm")}
     for side in ("left_leg", "right_leg"):
@@ -585,7 +657,7 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
                     if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT}
     for k, names in groups.items():
         for n in names:
-            j = nid(J, n, "joint", f"joints.{k}")
+            j = _name2id(m, J, n, "joint", f"joints.{k}", mjcf_path)
             if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
                 raise RobotModelError(f"{mjcf_path}: joint {n!r} must be a hinge")
             if not m.jnt_limited[j]:
@@ -600,11 +672,40 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
             raise RobotModelError(f"{mjcf_path}: actuator {m.actuator(a).name!r} drives a "
                                   f"joint that the spec's [joints] does not name")
     root_joint = spec.get("joints.root", str)
-    rj = nid(J, root_joint, "joint", "joints.root")
+    rj = _name2id(m, J, root_joint, "joint", "joints.root", mjcf_path)
     if m.jnt_type[rj] != mujoco.mjtJoint.mjJNT_FREE:
         raise RobotModelError(f"{mjcf_path}: root joint {root_joint!r} must be a free joint")
+    return _Joints(groups=groups, names=joint_names, jid=jid, qadr=qadr, dadr=dadr, aid=aid,
+                   jrange=jrange, root_joint=root_joint, rj=rj)
 
-    # ---- bodies, sites, sensors ------------------------------------------------------
+
+class _Frames(NamedTuple):
+    """The spec's bodies, sites, sensors and floor geom, by name and id."""
+
+    root_body: str
+    torso_body: str
+    sole_bodies: tuple
+    fall_bodies: tuple
+    body_id: dict
+    sole_sites: tuple
+    push_site: str
+    imu_site: str
+    site_id: dict
+    sensors: dict
+    sensor_adr: dict
+    sensor_dim: dict
+    floor_name: str
+    floor: int
+
+
+def _frames(m, spec: "_Spec", joints: _Joints, spec_path: Path, mjcf_path: Path) -> _Frames:
+    """The spec's [bodies], [sites] and [sensors] resolved in the model (the root joint on
+    the root body)."""
+    B, S = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_SITE
+
+    def nid(obj, name, what, field):
+        return _name2id(m, obj, name, what, field, mjcf_path)
+
     body_fields = {"bodies.root": spec.get("bodies.root", str),
                    "bodies.torso": spec.get("bodies.torso", str),
                    "bodies.sole_left": spec.get("bodies.sole_left", str),
@@ -613,8 +714,8 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     body_id = {n: nid(B, n, "body", f) for f, n in body_fields.items()}
     body_id.update({n: nid(B, n, "body", "bodies.fall") for n in fall_bodies})
     sole_bodies = (body_fields["bodies.sole_left"], body_fields["bodies.sole_right"])
-    if int(m.jnt_bodyid[rj]) != body_id[body_fields["bodies.root"]]:
-        raise RobotModelError(f"{mjcf_path}: root joint {root_joint!r} is not on body "
+    if int(m.jnt_bodyid[joints.rj]) != body_id[body_fields["bodies.root"]]:
+        raise RobotModelError(f"{mjcf_path}: root joint {joints.root_joint!r} is not on body "
                               f"{body_fields['bodies.root']!r}")
 
     site_fields = {f"sites.{k}": spec.get(f"sites.{k}", str)
@@ -631,8 +732,27 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
 
     floor_name = spec.get("bodies.floor_geom", str)
     floor = nid(mujoco.mjtObj.mjOBJ_GEOM, floor_name, "geom", "bodies.floor_geom")
+    return _Frames(root_body=body_fields["bodies.root"], torso_body=body_fields["bodies.torso"],
+                   sole_bodies=sole_bodies, fall_bodies=fall_bodies, body_id=body_id,
+                   sole_sites=sole_sites, push_site=site_fields["sites.push"],
+                   imu_site=site_fields["sites.imu"], site_id=site_id, sensors=sensors,
+                   sensor_adr=sensor_adr, sensor_dim=sensor_dim, floor_name=floor_name,
+                   floor=floor)
 
-    # ---- contact filtering -----------------------------------------------------------
+
+class _Contacts(NamedTuple):
+    """Geom ids: the robot's (not the world body's), each sole's and the fall bodies' that
+    can touch the floor."""
+
+    robot_geoms: list
+    sole_ids: tuple
+    fall_ids: list
+
+
+def _contact_geoms(m, frames: _Frames, spec_path: Path, mjcf_path: Path) -> _Contacts:
+    """Contact filtering: only sole and fall bodies touch the floor (each sole with some
+    geom), no robot geom pair can collide."""
+    floor, sole_bodies, fall_bodies = frames.floor, frames.sole_bodies, frames.fall_bodies
     pairs = {(int(m.pair_geom1[i]), int(m.pair_geom2[i])) for i in range(m.npair)}
     robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
     touches_floor = [g for g in robot_geoms
@@ -660,22 +780,25 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
                 raise RobotModelError(
                     f"{mjcf_path}: robot geoms {m.geom(g1).name or g1!r} and "
                     f"{m.geom(g2).name or g2!r} can collide (self-collision must be off)")
+    return _Contacts(robot_geoms=robot_geoms, sole_ids=sole_ids, fall_ids=fall_ids)
 
-    # ---- postures --------------------------------------------------------------------
+
+def _postures(m, spec: "_Spec", joints: _Joints, spec_path: Path, mjcf_path: Path):
+    """``(nominal, fall)`` postures (joint name -> rad) within the joint ranges; the
+    nominal one complete, the fall one the nominal where it names no joint."""
     def check_posture(table: str, posture: dict[str, float], complete: bool) -> None:
         for n, v in posture.items():
-            if n not in joint_names:
-                if mujoco.mj_name2id(m, J, n) < 0:
+            if n not in joints.names:
+                if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) < 0:
                     raise RobotModelError(
                         f"spec field {table}.{n} names joint {n!r}, which {mjcf_path} lacks")
                 raise RobotModelError(f"{spec_path}: {table}.{n}: joint {n!r} is not listed "
                                       f"in [joints]")
-            lo, hi = jrange[joint_names.index(n)]
-            if not lo <= v <= hi:
-                raise ConfigError(f"{spec_path}: {table}.{n} = {v} rad must be in the joint "
-                                  f"range [{lo}, {hi}] of {mjcf_path.name}")
+            lo, hi = joints.jrange[joints.names.index(n)]
+            check_range(None, f"{spec_path}: {table}.{n}", v, float(lo), float(hi), unit="rad",
+                        what="", as_written=True, hint=f" (the joint range of {mjcf_path.name})")
         if complete:
-            missing = [n for n in joint_names if n not in posture]
+            missing = [n for n in joints.names if n not in posture]
             if missing:
                 raise RobotModelError(f"{spec_path}: [{table}] lacks joints {missing}")
 
@@ -683,87 +806,87 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
     check_posture("nominal", nominal, complete=True)
     fall = spec.posture("fall")
     check_posture("fall", fall, complete=False)
-    fall = {**nominal, **fall}
+    return nominal, {**nominal, **fall}
 
-    # ---- targets ---------------------------------------------------------------------
+
+def _theta_lim(spec: "_Spec", joints: _Joints, spec_path: Path) -> float:
+    """The root tilt limit (rad), inside every waist joint's range."""
     theta_lim = spec.positive("theta_lim")
-    for n in groups["waist"]:
-        lo, hi = jrange[joint_names.index(n)]
+    for n in joints.groups["waist"]:
+        lo, hi = joints.jrange[joints.names.index(n)]
         if not (lo <= -theta_lim and theta_lim <= hi):
             raise ConfigError(f"{spec_path}: theta_lim = {theta_lim} rad must lie inside the "
                               f"range [{lo}, {hi}] of waist joint {n!r}")
-    sole = SoleGeometry(front=spec.positive("sole.front"), rear=spec.positive("sole.back"),
+    return theta_lim
+
+
+def _sole(spec: "_Spec") -> SoleGeometry:
+    """The spec's [sole] (m; ``back`` is :class:`SoleGeometry`'s ``rear``)."""
+    return SoleGeometry(front=spec.positive("sole.front"), rear=spec.positive("sole.back"),
                         inner=spec.positive("sole.inner"), outer=spec.positive("sole.outer"),
                         ankle_x=spec.get("sole.ankle_x", float, 0.0),
                         ankle_height=spec.get("sole.ankle_height", float, 0.0))
 
-    controller, loop = _tuning_tables(spec, spec_path)
 
-    # ---- nominal state ---------------------------------------------------------------
-    root_adr = int(m.jnt_qposadr[rj])
+class _NominalState(NamedTuple):
+    """The nominal posture on the floor: root qpos address, qpos0, servo targets (nominal
+    and fall), COG height (m), rotational inertia about the COM (kg m^2) and the height of
+    the straight-legged robot (m)."""
+
+    root_adr: int
+    qpos0: np.ndarray
+    ctrl0: np.ndarray
+    ctrl_fall: np.ndarray
+    model_com_height: float
+    model_am_inertia: tuple
+    model_height: float
+
+
+def _nominal_state(m, joints: _Joints, frames: _Frames, contacts: _Contacts, nominal,
+                   fall) -> _NominalState:
+    """The start state: the nominal posture with its soles on the floor, and what the model
+    says of it."""
+    root_adr = int(m.jnt_qposadr[joints.rj])
+    site_id, sole_sites = frames.site_id, frames.sole_sites
     sole_site_ids = (site_id[sole_sites[0]], site_id[sole_sites[1]])
     q = np.array(m.qpos0, dtype=float)
     for n, v in nominal.items():
-        q[qadr[joint_names.index(n)]] = v
+        q[joints.qadr[joints.names.index(n)]] = v
     qpos0 = _place_on_floor(m, q, root_adr, sole_site_ids)
 
     ctrl0 = np.zeros(m.nu)
     ctrl_fall = np.zeros(m.nu)
-    for i, n in enumerate(joint_names):
-        ctrl0[aid[i]] = nominal[n]
-        ctrl_fall[aid[i]] = fall[n]
+    for i, n in enumerate(joints.names):
+        ctrl0[joints.aid[i]] = nominal[n]
+        ctrl_fall[joints.aid[i]] = fall[n]
 
     d = mujoco.MjData(m)
     d.qpos[:] = qpos0
     mujoco.mj_kinematics(m, d)
     mujoco.mj_comPos(m, d)
-    root_b = body_id[body_fields["bodies.root"]]
+    root_b = frames.body_id[frames.root_body]
     model_com_height = float(d.subtree_com[root_b, 2])
     model_am_inertia = _inertia_about_com(m, d)
     # height: straight legs (every named joint at 0), soles on the floor
     d.qpos[:] = _place_on_floor(m, np.array(m.qpos0, dtype=float), root_adr, sole_site_ids)
     mujoco.mj_kinematics(m, d)
-    model_height = max(_geom_top_z(m, d, g) for g in robot_geoms)
+    model_height = max(_geom_top_z(m, d, g) for g in contacts.robot_geoms)
+    return _NominalState(root_adr=root_adr, qpos0=qpos0, ctrl0=ctrl0, ctrl_fall=ctrl_fall,
+                         model_com_height=model_com_height, model_am_inertia=model_am_inertia,
+                         model_height=model_height)
 
-    # The spec's mass is the robot's published figure; a model far from it is a wrong
-    # MJCF (or spec), and the controller would plan with the wrong weight.
+
+def _mass(spec: "_Spec", m, spec_path: Path, mjcf_path: Path) -> tuple[float, float]:
+    """``(spec mass, model mass)`` in kg. The spec's mass is the robot's published figure;
+    a model far from it is a wrong MJCF (or spec), and the controller would plan with the
+    wrong weight."""
     mass, model_mass = spec.positive("mass"), float(m.body_mass.sum())
     if abs(mass - model_mass) > MASS_TOLERANCE * model_mass:
         raise RobotModelError(
             f"{spec_path}: mass = {mass:g} kg, but the bodies of {mjcf_path.name} weigh "
             f"{model_mass:.4g} kg: they must agree within {MASS_TOLERANCE:.0%} (fix the "
             f"spec's mass or the MJCF's body masses)")
-
-    return Robot(
-        name=spec.get("name", str), description=spec.get("description", str, ""),
-        spec_path=spec_path, mjcf_path=mjcf_path,
-        mass=mass, height=spec.positive("height"),
-        com_height=spec.positive("com_height"), foot_width=spec.positive("foot_width"),
-        theta_lim=theta_lim,
-        root_body=body_fields["bodies.root"], torso_body=body_fields["bodies.torso"],
-        root_joint=root_joint, floor_geom=floor_name,
-        sole_bodies=sole_bodies, fall_bodies=fall_bodies, sole_sites=sole_sites,
-        push_site=site_fields["sites.push"], imu_site=site_fields["sites.imu"],
-        sensors=types.MappingProxyType(sensors),
-        left_leg=groups["left_leg"], right_leg=groups["right_leg"], waist=groups["waist"],
-        left_arm=groups["left_arm"], right_arm=groups["right_arm"],
-        sole=sole,
-        nominal_posture=types.MappingProxyType(nominal),
-        fall_posture=types.MappingProxyType(fall),
-        solver=solver, controller=types.MappingProxyType(controller),
-        loop=types.MappingProxyType(loop), mj_model=m,
-        joint_names=joint_names, joint_id=_ro(jid), qpos_adr=_ro(qadr), dof_adr=_ro(dadr),
-        actuator_id=_ro(aid), jnt_range=_ro(jrange, float),
-        root_qpos_adr=root_adr, root_dof_adr=int(m.jnt_dofadr[rj]),
-        body_id=types.MappingProxyType(body_id), site_id=types.MappingProxyType(site_id),
-        sensor_adr=types.MappingProxyType(sensor_adr),
-        sensor_dim=types.MappingProxyType(sensor_dim),
-        floor_geom_id=floor,
-        sole_geom_ids=(_ro(sole_ids[0]), _ro(sole_ids[1])), fall_geom_ids=_ro(fall_ids),
-        qpos0=_ro(qpos0, float), ctrl0=_ro(ctrl0, float), ctrl_fall=_ro(ctrl_fall, float),
-        model_mass=model_mass, model_height=model_height,
-        model_com_height=model_com_height, model_am_inertia=model_am_inertia,
-    )
+    return mass, model_mass
 
 
 def _inertia_about_com(m, d) -> tuple:
@@ -1032,26 +1155,49 @@ def check_robot(path: str | Path) -> list[CheckItem]:
     return items
 
 
-def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckItem]:
-    items: list[CheckItem] = []
-    add = items.append
-    B, J, S, G = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_SITE,
-                  mujoco.mjtObj.mjOBJ_GEOM)
+class _ModelCheck:
+    """What :func:`_check_model`'s steps share: the model, its data at qpos0 (joint axes in
+    the world frame), the spec's data and the items so far."""
 
-    def named(obj, key: str, what: str) -> int:
+    def __init__(self, m: mujoco.MjModel, data: dict, has_spec: bool):
+        self.m, self.data, self.has_spec = m, data, has_spec
+        self.items: list[CheckItem] = []
+        self.add = self.items.append
+        self.d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, self.d)  # joints at zero (qpos0): axes in the world frame
+
+    def named(self, obj, key: str, what: str) -> int:
         """id of the object the spec's ``key`` names; a fail item if absent (-1)."""
-        n = _get(data, key)
+        n = _get(self.data, key)
         if not isinstance(n, str):
             return -1
-        i = mujoco.mj_name2id(m, obj, n)
+        i = mujoco.mj_name2id(self.m, obj, n)
         if i < 0:
-            add(CheckItem(key, "fail", f"{what} {n!r} is not in the MJCF"))
+            self.add(CheckItem(key, "fail", f"{what} {n!r} is not in the MJCF"))
         return i
 
-    d = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, d)  # joints at zero (qpos0): axes in the world frame
 
-    # ---- floor -----------------------------------------------------------------------
+def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckItem]:
+    """The check items of a model (and its spec's ``data`` where ``has_spec``), in order:
+    floor, root, legs, joints, actuators, contacts, sites and sensors, postures and mass."""
+    c = _ModelCheck(m, data, has_spec)
+    floor = _check_floor(c)
+    root_b = _check_root(c)
+    if root_b < 0:
+        return c.items
+    feet, all_named = _check_legs(c, root_b)
+    all_named = _check_joints(c, all_named)
+    _check_actuators(c, all_named)
+    _check_contacts(c, floor, feet)
+    _check_sites_sensors(c)
+    _check_postures_mass(c, all_named)
+    return c.items
+
+
+def _check_floor(c: _ModelCheck) -> int:
+    """The floor: a plane on the world body. Returns its geom id (-1: none)."""
+    m, has_spec, add, named = c.m, c.has_spec, c.add, c.named
+    G = mujoco.mjtObj.mjOBJ_GEOM
     planes = [g for g in range(m.ngeom) if m.geom_bodyid[g] == 0
               and m.geom_type[g] == mujoco.mjtGeom.mjGEOM_PLANE]
     floor = named(G, "bodies.floor_geom", "floor geom") if has_spec else \
@@ -1065,8 +1211,14 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         add(CheckItem("floor", "fail", "no plane geom on the world body",
                       '<geom name="floor" type="plane" size="0 0 0.05" contype="1" '
                       'conaffinity="0"/>  (in <worldbody>)'))
+    return floor
 
-    # ---- root ------------------------------------------------------------------------
+
+def _check_root(c: _ModelCheck) -> int:
+    """The root: a free joint on the root body. Returns the root body's id (-1: none)."""
+    m, has_spec, add, named = c.m, c.has_spec, c.add, c.named
+    B = mujoco.mjtObj.mjOBJ_BODY
+    J = mujoco.mjtObj.mjOBJ_JOINT
     free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
     root_j = named(J, "joints.root", "joint") if has_spec else (free[0] if free else -1)
     root_b = named(B, "bodies.root", "body") if has_spec else \
@@ -1080,10 +1232,15 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
     elif not has_spec:
         add(CheckItem("root joint", "fail", "no free joint: the robot must float",
                       '<freejoint name="root"/>  (in the pelvis body)'))
-    if root_b < 0:
-        return items
+    return root_b
 
-    # ---- feet and legs ---------------------------------------------------------------
+
+def _check_legs(c: _ModelCheck, root_b: int) -> tuple[dict, list[int]]:
+    """Feet and legs: each foot below the root through the 6 leg hinges, by role and
+    axis. Returns the feet's body ids by side and the legs' joint ids."""
+    m, d, data, has_spec, add, named = c.m, c.d, c.data, c.has_spec, c.add, c.named
+    B = mujoco.mjtObj.mjOBJ_BODY
+    J = mujoco.mjtObj.mjOBJ_JOINT
     def lowest_body(side: int) -> int:
         best, z_best = -1, np.inf
         for g in range(m.ngeom):
@@ -1173,8 +1330,14 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         else:
             add(CheckItem(item, "warn", f"{roles}: {'; '.join(bad)}",
                           hint or (suggest if not has_spec else "")))
+    return feet, all_named
 
-    # ---- the other named joints ------------------------------------------------------
+
+def _check_joints(c: _ModelCheck, all_named: list[int]) -> list[int]:
+    """The other named joints (without a spec: every hinge) limited hinges; theta_lim
+    inside the waist's ranges. Returns every named joint's id."""
+    m, data, has_spec, add, named = c.m, c.data, c.has_spec, c.add, c.named
+    J = mujoco.mjtObj.mjOBJ_JOINT
     if has_spec:
         for k in ("waist", "left_arm", "right_arm"):
             names = _get(data, f"joints.{k}") or []
@@ -1199,8 +1362,12 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         add(CheckItem("theta_lim", "fail" if out else "pass",
                       f"theta_lim = {tl} rad lies outside the range of {out}" if out
                       else f"theta_lim = {tl} rad lies inside every waist range"))
+    return all_named
 
-    # ---- actuators -------------------------------------------------------------------
+
+def _check_actuators(c: _ModelCheck, all_named: list[int]) -> None:
+    """One position servo per named joint, no other actuator, ctrlrange = joint range."""
+    m, has_spec, add, named = c.m, c.has_spec, c.add, c.named
     servo, others = {}, []
     for a in range(m.nu):
         kind = _actuator_kind(m, a)
@@ -1239,7 +1406,13 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
         add(CheckItem("servo ctrlrange", "warn", f"ctrlrange differs from the joint range: "
                       f"{nolim}", 'inheritrange="1" on the <position> servos'))
 
-    # ---- contacts --------------------------------------------------------------------
+
+def _check_contacts(c: _ModelCheck, floor: int, feet: dict) -> None:
+    """Contacts: 4 coplanar corner spheres per sole matching the spec's [sole], only sole
+    and fall bodies on the floor, no mesh collisions, no self-collision."""
+    m, d, data, has_spec, add, named = c.m, c.d, c.data, c.has_spec, c.add, c.named
+    B = mujoco.mjtObj.mjOBJ_BODY
+    S = mujoco.mjtObj.mjOBJ_SITE
     pairs = {(int(m.pair_geom1[i]), int(m.pair_geom2[i])) for i in range(m.npair)}
     robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
 
@@ -1350,7 +1523,11 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
     else:
         add(CheckItem("self-collision", "pass", "no two robot geoms can collide"))
 
-    # ---- sites and sensors -----------------------------------------------------------
+
+def _check_sites_sensors(c: _ModelCheck) -> None:
+    """The push and IMU sites, the IMU's sensors on its site."""
+    m, data, has_spec, add, named = c.m, c.data, c.has_spec, c.add, c.named
+    S = mujoco.mjtObj.mjOBJ_SITE
     if has_spec:
         for k in ("push", "imu"):
             i = named(S, f"sites.{k}", "site")
@@ -1387,7 +1564,11 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
                       'name="imu_acc" site="imu"/><framequat name="imu_quat" objtype="site" '
                       'objname="imu"/></sensor>' if miss else ""))
 
-    # ---- postures and targets ----------------------------------------------------------
+
+def _check_postures_mass(c: _ModelCheck, all_named: list[int]) -> None:
+    """The [nominal] (complete) and [fall] postures within the joint ranges; the spec's
+    mass against the MJCF's."""
+    m, data, has_spec, add, named = c.m, c.data, c.has_spec, c.add, c.named
     if has_spec:
         jn = {m.joint(j).name: j for j in all_named}
         for table, complete in (("nominal", True), ("fall", False)):
@@ -1416,7 +1597,6 @@ def _check_model(m: mujoco.MjModel, data: dict, has_spec: bool) -> list[CheckIte
                       "" if ok else "the controller's LIPM uses the spec's mass; make them agree"))
     else:
         add(CheckItem("mass", "pass", f"MJCF {mass:.2f} kg (spec mass = {mass:.1f})"))
-    return items
 
 
 def format_check(items: list[CheckItem]) -> str:
@@ -1475,6 +1655,47 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
         sp = mujoco.MjSpec.from_file(str(src))
     except ValueError as e:
         raise RobotModelError(f"{src}: MuJoCo could not compile it: {e}") from e
+    lay = _humanoid_layout(m, src)
+    edits = _convert_spec(sp, m, src, lay, kp_per_kg)
+    try:
+        m2 = sp.compile()
+    except ValueError as e:
+        raise RobotModelError(f"{src}: the converted model does not compile: {e}") from e
+    xml_path = out / f"{name}.xml"
+    xml_path.write_text(sp.to_xml())
+    text = _converted_spec_text(m, m2, src, out, name, xml_path, lay, edits)
+    spec_path = out / "spec.toml"
+    spec_path.write_text(text)
+    # (the heights are the converted model's, which load_robot measures)
+    rob = load_robot(spec_path)
+    text = text.replace("height = 1.0             # m, replaced below by the model's value",
+                        f"height = {rob.model_height:.3f}   # m, the model's (straight legs)")
+    text = text.replace("com_height = 0.5         # m, replaced below by the model's value",
+                        f"com_height = {rob.model_com_height:.3f}   # m, the model's, nominal")
+    spec_path.write_text(text)
+    return spec_path
+
+
+# convert_robot's steps: the humanoid's layout found on the compiled model, the edits on
+# its MjSpec, the spec.toml of the converted model.
+
+class _Layout(NamedTuple):
+    """A humanoid's parts (ids in the source model): root joint and body, the feet (the
+    lowest body on either side), each leg's 6 hinges in LEG_JOINT_ORDER, the torso, the
+    waist and arm hinges, the total mass (kg)."""
+
+    root_j: int
+    root_b: int
+    feet: dict
+    legs: dict
+    torso: int
+    waist: list
+    arms: dict
+    mass: float
+
+
+def _humanoid_layout(m, src: Path) -> _Layout:
+    """Analysis on the compiled model: feet, legs (by their axes), torso, waist, arms."""
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     free = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]
@@ -1483,7 +1704,6 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     root_j = free[0]
     root_b = int(m.jnt_bodyid[root_j])
 
-    # ---- analysis on the compiled model --------------------------------------------------
     def lowest(side: int) -> int:
         best, zb = -1, np.inf
         for g in range(m.ngeom):
@@ -1543,33 +1763,53 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     arms = {"left": [j for j in rest if d.xanchor[j, 1] - d.xpos[root_b, 1] > 0.01],
             "right": [j for j in rest if d.xanchor[j, 1] - d.xpos[root_b, 1] < -0.01]}
     waist += [j for j in rest if j not in arms["left"] and j not in arms["right"]]
-    mass = float(m.body_mass.sum())
+    return _Layout(root_j=root_j, root_b=root_b, feet=feet, legs=legs, torso=torso,
+                   waist=waist, arms=arms, mass=float(m.body_mass.sum()))
 
-    def force_limit(j: int) -> float:
-        lim = 0.0
-        for a in range(m.nu):
-            if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j:
-                if m.actuator_forcelimited[a]:
-                    lim = max(lim, float(np.abs(m.actuator_forcerange[a]).max()))
-                elif m.actuator_ctrllimited[a]:
-                    g = m.actuator_gainprm[a, 0] or 1.0
-                    lim = max(lim, float(np.abs(m.actuator_ctrlrange[a] * g
-                                                * m.actuator_gear[a, 0]).max()))
-        if m.jnt_actfrclimited[j]:
-            lim = lim or float(np.abs(m.jnt_actfrcrange[j]).max())
-        return lim or 2.0 * mass * 9.81 * 0.2  # nothing given: twice the body weight x 0.2 m
 
-    def role(j: int) -> str:
-        for v in legs.values():
-            if j in v:
-                return LEG_JOINT_ORDER[v.index(j)]
-        return "waist" if j in waist else "other"
+def _force_limit(m, j: int, mass: float) -> float:
+    """N m: the largest torque of joint ``j``'s old actuators, else its actuatorfrcrange."""
+    lim = 0.0
+    for a in range(m.nu):
+        if m.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT and m.actuator_trnid[a, 0] == j:
+            if m.actuator_forcelimited[a]:
+                lim = max(lim, float(np.abs(m.actuator_forcerange[a]).max()))
+            elif m.actuator_ctrllimited[a]:
+                g = m.actuator_gainprm[a, 0] or 1.0
+                lim = max(lim, float(np.abs(m.actuator_ctrlrange[a] * g
+                                            * m.actuator_gear[a, 0]).max()))
+    if m.jnt_actfrclimited[j]:
+        lim = lim or float(np.abs(m.jnt_actfrcrange[j]).max())
+    return lim or 2.0 * mass * 9.81 * 0.2  # nothing given: twice the body weight x 0.2 m
 
-    # ---- edits on the spec -------------------------------------------------------------------
+
+def _role(lay: _Layout, j: int) -> str:
+    """Joint ``j``'s role: a LEG_JOINT_ORDER name, "waist" or "other"."""
+    for v in lay.legs.values():
+        if j in v:
+            return LEG_JOINT_ORDER[v.index(j)]
+    return "waist" if j in lay.waist else "other"
+
+
+class _Edits(NamedTuple):
+    """What the conversion named: the root joint, the floor geom, each sole site, the fall
+    bodies and the servo-driven joints (ids in the source model, spec order)."""
+
+    root_name: str
+    floor_name: str
+    sole_sites: dict
+    fall: list
+    named: list
+
+
+def _convert_spec(sp, m, src: Path, lay: _Layout, kp_per_kg: float) -> _Edits:
+    """The edits on the source's MjSpec (in place): asset paths, contacts, floor, sole
+    spheres and sites, fall spheres, position servos, the IMU and push sites, sensors."""
+    root_b, torso, feet, mass = lay.root_b, lay.torso, lay.feet, lay.mass
     for attr in ("meshdir", "texturedir"):  # the converted file lives elsewhere
         v = getattr(sp, attr)
         setattr(sp, attr, str((src.parent / v).resolve()) if v else str(src.parent))
-    root_name = m.joint(root_j).name
+    root_name = m.joint(lay.root_j).name
     if not root_name:  # the spec must name it
         root_name = "root"
         (fj,) = [j for j in sp.joints if j.type == mujoco.mjtJoint.mjJNT_FREE and not j.name][:1]
@@ -1611,12 +1851,13 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
                              density=0.0, group=3)
     for a in list(sp.actuators):
         sp.delete(a)
-    named = [*legs["left"], *legs["right"], *waist, *arms["left"], *arms["right"]]
+    named = [*lay.legs["left"], *lay.legs["right"], *lay.waist, *lay.arms["left"],
+             *lay.arms["right"]]
     jspec = {j.name: j for j in sp.joints}
     for j in named:
         jn = m.joint(j).name
-        kp = float(round(kp_per_kg * mass * _KP_SHARE[role(j)]))
-        fl = force_limit(j)
+        kp = float(round(kp_per_kg * mass * _KP_SHARE[_role(lay, j)]))
+        fl = _force_limit(m, j, mass)
         a = sp.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a.set_to_position(kp=kp, kv=kp / 50.0)
         a.inheritrange = 1.0
@@ -1633,14 +1874,16 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
                        ("imu_quat", S.mjSENS_FRAMEQUAT)):
         sp.add_sensor(name=sname, type=typ, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
     sp.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    try:
-        m2 = sp.compile()
-    except ValueError as e:
-        raise RobotModelError(f"{src}: the converted model does not compile: {e}") from e
-    xml_path = out / f"{name}.xml"
-    xml_path.write_text(sp.to_xml())
+    return _Edits(root_name=root_name, floor_name=floor.name, sole_sites=sole_sites,
+                  fall=fall, named=named)
 
-    # ---- spec.toml from the converted model --------------------------------------------------
+
+def _converted_spec_text(m, m2, src: Path, out: Path, name: str, xml_path: Path,
+                         lay: _Layout, edits: _Edits) -> str:
+    """spec.toml of the converted model ``m2`` (the heights placeholders, which
+    convert_robot replaces by what load_robot measures)."""
+    feet, legs, waist, arms = lay.feet, lay.legs, lay.waist, lay.arms
+    sole_sites, fall = edits.sole_sites, edits.fall
     d2 = mujoco.MjData(m2)
     mujoco.mj_kinematics(m2, d2)
     sid = [mujoco.mj_name2id(m2, mujoco.mjtObj.mjOBJ_SITE, sole_sites[s]) for s in feet]
@@ -1651,8 +1894,8 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
 
     def posture() -> dict[str, float]:
         post = {}
-        for j in named:
-            v = {"hip_pitch": -0.25, "knee": 0.5, "ankle_pitch": -0.25}.get(role(j), 0.0)
+        for j in edits.named:
+            v = {"hip_pitch": -0.25, "knee": 0.5, "ankle_pitch": -0.25}.get(_role(lay, j), 0.0)
             lo_, hi_ = m.jnt_range[j] if m.jnt_limited[j] else (-np.inf, np.inf)
             post[m.joint(j).name] = float(np.clip(v, lo_, hi_))
         return post
@@ -1661,28 +1904,28 @@ def convert_robot(mjcf: str | Path, out_dir: str | Path, *, name: str | None = N
     theta = 0.3 if not wr else float(min(0.3, 0.8 * min(min(-a, b) for a, b in wr)))
     q = lambda names: "[" + ", ".join(f'"{m.joint(j).name}"' for j in names) + "]"  # noqa: E731
     nominal = posture()
-    text = f'''# Converted by capjax.robots.convert_robot from {src}: a first draft.
+    return f'''# Converted by capjax.robots.convert_robot from {src}: a first draft.
 # Check it with `capjax robot check {out}`, then review the servo gains, the nominal
 # posture and the fall bodies (robots/README.md, 'Bringing your own robot').
 name = "{name}"
 mjcf = "{xml_path.name}"
 description = "converted from {src.name}"
-mass = {mass:.3f}          # kg, the MJCF's total
+mass = {lay.mass:.3f}          # kg, the MJCF's total
 height = 1.0             # m, replaced below by the model's value
 com_height = 0.5         # m, replaced below by the model's value
 foot_width = {abs(d2.site_xpos[sid[0], 1] - d2.site_xpos[sid[1], 1]):.4f}
 theta_lim = {max(theta, 0.01):.3f}       # rad, inside every waist range
 
 [bodies]
-root = "{m.body(root_b).name}"
-torso = "{m.body(torso).name}"
+root = "{m.body(lay.root_b).name}"
+torso = "{m.body(lay.torso).name}"
 sole_left = "{m.body(feet['left']).name}"
 sole_right = "{m.body(feet['right']).name}"
-floor_geom = "{floor.name}"
+floor_geom = "{edits.floor_name}"
 fall = [{", ".join(f'"{b}"' for b in fall)}]
 
 [joints]
-root = "{root_name}"
+root = "{edits.root_name}"
 left_leg = {q(legs["left"])}
 right_leg = {q(legs["right"])}
 waist = {q(waist)}
@@ -1710,12 +1953,3 @@ ankle_height = {rel[2]:.4f}
 
 [nominal]  # rad: knees bent, hip and ankle pitch half of it (+y axes); check and adjust
 ''' + "".join(f"{k} = {v:g}\n" for k, v in nominal.items())
-    spec_path = out / "spec.toml"
-    spec_path.write_text(text)
-    rob = load_robot(spec_path)
-    text = text.replace("height = 1.0             # m, replaced below by the model's value",
-                        f"height = {rob.model_height:.3f}   # m, the model's (straight legs)")
-    text = text.replace("com_height = 0.5         # m, replaced below by the model's value",
-                        f"com_height = {rob.model_com_height:.3f}   # m, the model's, nominal")
-    spec_path.write_text(text)
-    return spec_path
