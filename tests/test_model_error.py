@@ -1,8 +1,9 @@
 """The robot's model errors (capjax.perturb.ModelError): batched physics against C MuJoCo,
-no recompilation per value, the identity error as today's rollout, spec axes and errors.
+no recompilation per value in a sweep, spec axes and errors (the identity error in the
+closed loop: test_model_error_loop.py).
 
 Cost on a 2-core CPU: the physics test compiles a 12-world float64 scan of 50 MJX steps
-(about 90 s); the rollout test two 2-world closed loops of 50 ticks (float32).
+(about 90 s); the sweep test one 4-world closed-loop chunk program (float32).
 """
 
 import copy
@@ -100,44 +101,6 @@ def test_batched_model_error_steps_as_c_mujoco_with_the_edited_model():
         if i:
             moved = np.abs(q[i] - q[0]).max()
             assert moved > 1e-6, f"cell {i} ({e}) is the unperturbed physics ({moved:.3g})"
-
-
-def test_identity_is_todays_rollout_and_values_do_not_recompile():
-    """The closed loop with the identity ModelError and zero noise gives the records and
-    states of the loop without them (to float32 rounding); other values run in the same
-    compiled program and change the physics."""
-    import jax
-    import jax.numpy as jnp
-
-    import capjax as cj
-    with jax.enable_x64(False):
-        from capjax.plants import mjx as pm
-        plant = pm.MjxPlant("chidori")
-        roll = plant.rollout_fn(pm.MjxConfig(duration=0.1, record_trajectory=True))
-        p = plant.default_params()
-        g = plant.default_gait()
-        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
-        push = cj.Push(magnitude=f32([0.0, 0.0]), direction=f32([0.0, 0.0]),
-                       onset=f32([0.02, 0.02]), duration=f32([0.05, 0.05]),
-                       height=f32([1.0, 1.0]))
-        none = jax.jit(jax.vmap(lambda q: roll(p, g, q)))
-        with_err = jax.jit(jax.vmap(lambda q, e, n: roll(p, g, q, e, n)))
-        ident = _stack([perturb.ModelError()] * 2)
-        quiet = _stack([perturb.SensorNoise()] * 2)
-        rec0, tr0 = none(push)
-        rec1, tr1 = with_err(push, ident, quiet)
-        moved = _stack([perturb.ModelError(mass_scale=1.2), perturb.ModelError(kp_scale=0.5)])
-        rec2, tr2 = with_err(push, moved, quiet)
-        assert with_err._cache_size() == 1  # noqa: SLF001
-    # (float32 rounding of a batched model against a closed-over one: the states agree to
-    # 1e-6, the contact forces' ZMP, from an unconverged 4-iteration solver, to 3e-5 m)
-    for k, tol in (("qpos", 1e-5), ("com", 1e-5), ("ctrl", 1e-5), ("zmp_meas", 1e-4)):
-        np.testing.assert_allclose(np.asarray(tr1[k]), np.asarray(tr0[k]), atol=tol,
-                                   err_msg=k)
-    for f in ("fell", "diverged", "slip", "zmp_error"):
-        np.testing.assert_allclose(np.asarray(getattr(rec1, f)), np.asarray(getattr(rec0, f)),
-                                   atol=1e-6, err_msg=f)
-    assert np.abs(np.asarray(tr2["qpos"]) - np.asarray(tr0["qpos"])).max() > 1e-4
 
 
 # ---- spec axes and errors (no rollouts) ------------------------------------------------------
@@ -267,8 +230,9 @@ direction = {values = [0.0, 90.0]}
 
 def test_a_sweep_over_model_values_compiles_once_and_its_identity_cells_match():
     """Two sweeps over different mass scales run in one compiled chunk program (the
-    runner's compile log grows by one); the identity cells agree with a sweep without
-    errors (the runner's other executable) to float32 rounding, the others differ."""
+    runner's compile log grows by one); their identity cells, from the same program, are
+    equal, the others differ. (That the identity error is the loop without errors, to
+    float32 rounding: test_model_error_loop.py, at the rollout function.)"""
     import capjax as cj
     from capjax.sweep import runner
     n0 = len(runner._COMPILE_LOG)  # noqa: SLF001
@@ -277,18 +241,16 @@ def test_a_sweep_over_model_values_compiles_once_and_its_identity_cells_match():
     b = cj.run_sweep(cj.load_spec(SWEEP + 'model.mass_scale = {values = [0.7, 1.0]}\n'),
                      chunk=4, progress=False)
     assert len(runner._COMPILE_LOG) == n0 + 1  # noqa: SLF001
-    plain = cj.run_sweep(cj.load_spec(SWEEP), chunk=4, progress=False)
-    assert len(runner._COMPILE_LOG) == n0 + 2  # noqa: SLF001 - (no errors: its own program)
-    # (ang_mom_max measured 1.1e-3 apart of 1.02 N m s: the largest momentum is the start's
-    # contact transient, where rounding weighs most)
-    for k, tol in (("forward_distance", 2e-4), ("zmp_error", 2e-4), ("ang_mom_max", 5e-3)):
-        ref = plain[k].values
-        for ds in (a, b):
-            np.testing.assert_allclose(ds[k].sel({"model.mass_scale": 1.0}).values, ref,
-                                       atol=tol, err_msg=k)
-    # (the 1.3 x heavier robot: +2.0 % measured, 19 times the identity cells' 0.11 %)
+    ref = a.sel({"model.mass_scale": 1.0})
+    for k in ("forward_distance", "zmp_error", "ang_mom_max", "slip", "margin"):
+        np.testing.assert_allclose(b[k].sel({"model.mass_scale": 1.0}).values, ref[k].values,
+                                   rtol=1e-6, atol=1e-7, err_msg=k)
+    # (the 1.3 x heavier robot: +2.0 % measured against the loop without errors, 19 times
+    # the identity cells' rounding there)
     heavy = a["ang_mom_max"].sel({"model.mass_scale": 1.3}).values
-    assert np.abs(heavy / plain["ang_mom_max"].values - 1.0).max() > 0.01
+    assert np.abs(heavy / ref["ang_mom_max"].values - 1.0).max() > 0.01
+    light = b["ang_mom_max"].sel({"model.mass_scale": 0.7}).values
+    assert np.abs(light / ref["ang_mom_max"].values - 1.0).max() > 0.01
 
 
 def test_tuning_refuses_specs_with_robot_errors():

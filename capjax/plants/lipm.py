@@ -249,14 +249,8 @@ def _check_batch(params, pushes, params_axes) -> None:
 
 def batch_axes(tree, *paths):
     """An ``in_axes`` pytree: None everywhere but 0 at the dotted ``paths`` ("a.b")."""
+    from capjax.paths import replace_path
     axes = jax.tree_util.tree_map(lambda _: None, tree)
-
-    def set_path(obj, parts):
-        if not parts:
-            return 0
-        child = getattr(obj, parts[0])
-        return dataclasses.replace(obj, **{parts[0]: set_path(child, parts[1:])})
-
     for p in paths:
-        axes = set_path(axes, p.split("."))
+        axes = replace_path(axes, p, 0)
     return axes
