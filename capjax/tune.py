@@ -521,13 +521,10 @@ class BoundaryProblem:
 
         self._m = jax.jit(margins)
         self._jvp = jax.jit(with_tangents)
-        self.rollouts = 0
 
-    def u0(self):
-        return np.array([(t.init - t.low) / t.width for t in self.spec.params], self.dtype)
-
-    def theta(self, u) -> np.ndarray:
-        return np.array([t.low + t.width * float(x) for t, x in zip(self.spec.params, u)])
+    # the box coordinates are the gradient problem's
+    u0 = Problem.u0
+    theta = Problem.theta
 
     def rollouts_per_step(self) -> int:
         return self.n * (self.spec.boundary.iterations + 1 + len(self.spec.params))
@@ -558,7 +555,6 @@ class BoundaryProblem:
                 pos = m > 0
                 lo, mlo = np.where(pos, mid, lo), np.where(pos, m, mlo)
                 hi, mhi = np.where(pos, hi, mid), np.where(pos, mhi, m)
-            self.rollouts += R * self.n * b.iterations
             slope = (mhi - mlo) / (hi - lo)
             both = np.isfinite(mlo) & np.isfinite(mhi)
             usable = both & (slope < 0)
@@ -572,7 +568,6 @@ class BoundaryProblem:
                 if R != 1:
                     raise ValueError("boundaries(grad=True) takes one parameter vector")
                 m, dm = jax.device_get(self._jvp(rows, np.asarray(J, self.dtype), *self._batch))
-                self.rollouts += self.n * (1 + len(self.spec.params))
                 with np.errstate(divide="ignore", invalid="ignore"):
                     dJ = np.where(usable[:, None], -np.asarray(dm, float) / slope[:, None], 0.0)
                 dJ = np.where(np.isfinite(dJ), dJ, 0.0)
