@@ -165,3 +165,33 @@ def test_boundary_source_bisects_and_says_where_it_topped_out(tmp_path, monkeypa
     assert lip["lipm_topped_out"].any()  # 30 N s forward is within the LIPM's reach
     with pytest.raises(sweep.ConfigError, match="source is 'grid' or 'boundary'"):
         sweep.lipm_region(spec, "bisection")
+
+
+def test_lipm_spec_of_another_robot_is_that_robots_point_mass():
+    """plant = "lipm" with robot = "jaxon" runs JAXON's controller parameters (those its
+    full-body sweep uses), not CHIDORI-F's defaults; robot = "chidori" keeps the paper's."""
+    base = {"plant": "lipm", "axes": {"impulse": {"values": [10.0]}}}
+    jax_spec = sweep.load_spec({"name": "j", "robot": "jaxon", **base})
+    r = load_robot("jaxon")
+    assert jax_spec.params == controller_params_for(r)
+    assert jax_spec.gait == gait_params_for(r)
+    assert jax_spec.params.mass == pytest.approx(127.0)
+    assert sweep.load_spec({"name": "c", "robot": "chidori", **base}).params == ControllerParams()
+
+
+def test_jaxon_point_mass_needs_angular_momentum_for_late_pushes():
+    """The paper's JAXON push (500 N x 0.1 s on the upper body, Fig. 6) on JAXON's point mass:
+    late in right single support the landing is frozen and the stride limit binds at the
+    next step, and only the CMP shift of the angular-momentum strategy saves it; early
+    pushes are recovered by stepping alone."""
+    raw = {"name": "j500", "robot": "jaxon", "plant": "lipm",
+           "simulation": {"duration": 6.0}, "gait": {"step_time": 1.2, "ds_ratio": 0.2},
+           "params": {"strategies": {"fall_mode": 0.0}},
+           "push": {"magnitude": 500.0, "duration": 0.1, "support": "right", "step": 0},
+           "axes": {"direction": {"values": [0.0, 180.0]}, "phase": {"values": [0.3, 0.85]},
+                    "strategies.angular_momentum": {"values": [1.0, 0.0]}}}
+    ds = sweep.run_sweep(sweep.load_spec(raw), None, progress=False)
+    fell = ds["fell"].transpose("direction", "phase", "strategies.angular_momentum").values
+    assert not fell[:, 0, :].any()          # phase 0.3: recovered with or without AM
+    assert not fell[:, 1, 0].any()          # phase 0.85, AM on: recovered
+    assert fell[:, 1, 1].all()              # phase 0.85, AM off: falls

@@ -361,6 +361,21 @@ def _plain(x):
     return x
 
 
+def _lipm_base(robot: str):
+    """Base (ControllerParams, GaitParams) of a LIPM spec. The default robot, CHIDORI, is
+    the paper's CHIDORI-F: ControllerParams' defaults (67 kg, COG at 0.7 m, T_min 0.5 s),
+    as the paper's LIPM experiments use. Any other robot is its own point mass: the
+    parameters its full-body sweep uses (mass, COG height, sole, theta_lim, AM inertia,
+    T_min, its spec's ``[controller]`` table, foot width), so that ``plant = "lipm"`` and
+    ``plant = "mjx"`` of one robot compare the same controller."""
+    if robot == "chidori":
+        return ControllerParams(), GaitParams()
+    from capjax.plants.mjx import controller_params_for, gait_params_for
+    from capjax.sweep.mjx_setup import _robot_model
+    r = _robot_model(robot)
+    return controller_params_for(r), gait_params_for(r)
+
+
 def _build_spec(raw: dict) -> SweepSpec:
     from capjax.plants.lipm import LipmConfig
     from capjax.errors import RobotModelError
@@ -395,7 +410,7 @@ def _build_spec(raw: dict) -> SweepSpec:
                     raise ConfigError(f"simulation.{k} = {sim[k]:g} {u} must be > 0")
         with _spec_names("LipmConfig."):
             config = LipmConfig(**sim)
-        base_params, base_gait = ControllerParams(), GaitParams()
+        base_params, base_gait = _lipm_base(robot)
 
     gait = _override(base_gait, _check_keys("gait", raw.get("gait"), _GAIT_KEYS), "gait")
     gait.validate()
