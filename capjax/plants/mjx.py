@@ -520,14 +520,22 @@ class MjxPlant:
                 omega=lipm.omega(params.com_height), com0=self.com0, weight=weight,
                 # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
                 am_track_min=0.01 * weight, dtype=self.d0.qpos.dtype)
-            carry0 = _batched_as(push.magnitude, initial_carry(config, c, self.d0, self.com_xy0))
+            # Full float32 matmuls, traced into the program: on NVIDIA GPUs JAX's default
+            # float32 matmul is TF32 (10-bit mantissa), and the IK's normal equations (task
+            # weights from 1 to 1e-7 against a damping of 1e-6) lose the momentum and COM
+            # tasks in it. On an H200 the default study then recovered 114 of 256 pushes
+            # (142 diverged or fell) instead of the CPU's 202; with this, 201 (MJX physics)
+            # and 202 (Warp). No effect on CPUs, which have no TF32.
+            with jax.default_matmul_precision("highest"):
+                carry0 = _batched_as(push.magnitude,
+                                     initial_carry(config, c, self.d0, self.com_xy0))
 
-            def step(carry, _):
-                return tick(config, c, *carry)
+                def step(carry, _):
+                    return tick(config, c, *carry)
 
-            (ls, _, rec), traj = jax.lax.scan(step, carry0, None, length=n_ticks,
-                                              unroll=config.scan_unroll)
-            return finish_record(config, ls, rec, n_ticks * dt, c.dtype), traj
+                (ls, _, rec), traj = jax.lax.scan(step, carry0, None, length=n_ticks,
+                                                  unroll=config.scan_unroll)
+                return finish_record(config, ls, rec, n_ticks * dt, c.dtype), traj
 
         # reverse mode fails at once, naming forward mode (not JAX's while_loop message)
         from capjax._autodiff import forward_mode_only
