@@ -217,6 +217,13 @@ class Push:
     ``duration``, in (0, 0.5] (0.5: a triangle); ignored by the other shapes. None (the
     defaults) means constant and 0.25: no leaf, so a batch built without them still maps
     every leaf over axis 0.
+    point: where on the robot the push acts, an index (a float code like ``shape``) into the
+    robot's named push points (``[push_points]`` of its robot spec, in order; spec files
+    name them: ``point = "pelvis"``): the force acts on that site's body at the site's x, y
+    and z = ``height``. None (the default): the robot's ``sites.push`` on its torso body,
+    as before push points existed. Full-body plant only; the LIPM (a point mass) ignores
+    ``point`` and ``height``.
+    Several pushes in one rollout: pass a tuple of Push (:func:`capjax.push.as_pushes`).
     :attr:`impulse` = magnitude x duration x (1, 2/pi, 1 - ramp). The plants apply the
     exact mean force of the profile over each tick (:func:`capjax.push.push_force`).
     """
@@ -228,6 +235,7 @@ class Push:
     height: float = 1.0
     shape: float | None = None
     ramp: float | None = None
+    point: float | None = None
 
     def validate(self) -> "Push":
         _check("Push", "magnitude", self.magnitude, 0.0, 1e5)
@@ -246,6 +254,14 @@ class Push:
         if self.ramp is not None:
             _check("Push", "ramp", self.ramp, 0.0, 0.5, lo_open=True,
                    hint=" (trapezoid rise time / duration)")
+        if self.point is not None:
+            _check("Push", "point", self.point, 0.0, None,
+                   hint=" (an index into the robot's push points)")
+            v = _concrete(self.point)
+            if v is not None and not np.all(v == np.round(v)):
+                bad = v[v != np.round(v)].ravel()[0]
+                raise ConfigError(f"Push.point = {float(bad):g} must be a whole number (an "
+                                  f"index into the robot's push points)")
         return self
 
     @property

@@ -134,11 +134,25 @@ def _coords(grid):
 
 
 def _inputs(grid, size=None):
+    """Each cell's push as run: push_magnitude, push_impulse, push_onset of the first push
+    (the one the records count from), push2_magnitude, ... of the later ones."""
+    from capjax.push import as_pushes
     cells = np.arange(grid.n_cells)
     params, push = grid.inputs(cells, size)
-    mag = np.asarray(push.magnitude, float)
-    return {"push_magnitude": mag, "push_impulse": np.asarray(push.impulse, float),
-            "push_onset": np.asarray(push.onset, float)}
+    out = {}
+    for k, q in enumerate(as_pushes(push)):
+        pre = "push" if k == 0 else f"push{k + 1}"
+        out.update({f"{pre}_magnitude": np.asarray(q.magnitude, float),
+                    f"{pre}_impulse": np.asarray(q.impulse, float),
+                    f"{pre}_onset": np.asarray(q.onset, float)})
+    return out
+
+
+def _input_doc(k: str) -> tuple[str, str]:
+    """(units, long name) of an input variable (push2_onset: the second push's onset)."""
+    head, tail = k.split("_", 1)
+    units, doc = _INPUTS[f"push_{tail}"]
+    return (units, doc) if head == "push" else (units, f"{doc} (push {head[4:]})")
 
 
 def build_dataset(spec, grid, data: Mapping[str, np.ndarray], timing: Mapping,
@@ -153,7 +167,7 @@ def build_dataset(spec, grid, data: Mapping[str, np.ndarray], timing: Mapping,
         vars_[k] = xr.Variable(dims, v, {"units": units, "long_name": doc} if units else
                                {"long_name": doc})
     for k, v in _inputs(grid).items():
-        units, doc = _INPUTS[k]
+        units, doc = _input_doc(k)
         vars_[k] = xr.Variable(dims, v.reshape(grid.shape),
                                {"units": units, "long_name": doc, "role": "input"})
     ds = xr.Dataset(vars_, coords=_coords(grid), attrs=provenance(spec, timing, devices))

@@ -227,6 +227,9 @@ class Robot:
     push_site: str
     imu_site: str
     sensors: Mapping[str, str]            # role ("gyro", ...) -> sensor name
+    #: named push points (``[push_points]``: name -> site, in order; Push.point indexes
+    #: them); without the table one point, "push", at ``sites.push``
+    push_points: Mapping[str, str]
     left_leg: tuple[str, ...]
     right_leg: tuple[str, ...]
     waist: tuple[str, ...]
@@ -573,6 +576,7 @@ def load_robot(name_or_path: str | Path, solver: SolverSettings | None = None) -
         sole_bodies=frames.sole_bodies, fall_bodies=frames.fall_bodies,
         sole_sites=frames.sole_sites, push_site=frames.push_site, imu_site=frames.imu_site,
         sensors=types.MappingProxyType(frames.sensors),
+        push_points=types.MappingProxyType(frames.push_points),
         left_leg=groups["left_leg"], right_leg=groups["right_leg"], waist=groups["waist"],
         left_arm=groups["left_arm"], right_arm=groups["right_arm"],
         sole=sole,
@@ -690,6 +694,7 @@ class _Frames(NamedTuple):
     sole_sites: tuple
     push_site: str
     imu_site: str
+    push_points: dict
     site_id: dict
     sensors: dict
     sensor_adr: dict
@@ -721,6 +726,8 @@ def _frames(m, spec: "_Spec", joints: _Joints, spec_path: Path, mjcf_path: Path)
     site_fields = {f"sites.{k}": spec.get(f"sites.{k}", str)
                    for k in ("sole_left", "sole_right", "push", "imu")}
     site_id = {n: nid(S, n, "site", f) for f, n in site_fields.items()}
+    push_points = _push_points(spec, site_fields["sites.push"])
+    site_id.update({n: nid(S, n, "site", f"push_points.{k}") for k, n in push_points.items()})
     sole_sites = (site_fields["sites.sole_left"], site_fields["sites.sole_right"])
 
     sensors, sensor_adr, sensor_dim = {}, {}, {}
@@ -735,9 +742,32 @@ def _frames(m, spec: "_Spec", joints: _Joints, spec_path: Path, mjcf_path: Path)
     return _Frames(root_body=body_fields["bodies.root"], torso_body=body_fields["bodies.torso"],
                    sole_bodies=sole_bodies, fall_bodies=fall_bodies, body_id=body_id,
                    sole_sites=sole_sites, push_site=site_fields["sites.push"],
-                   imu_site=site_fields["sites.imu"], site_id=site_id, sensors=sensors,
+                   imu_site=site_fields["sites.imu"], push_points=push_points,
+                   site_id=site_id, sensors=sensors,
                    sensor_adr=sensor_adr, sensor_dim=sensor_dim, floor_name=floor_name,
                    floor=floor)
+
+
+def _push_points(spec: "_Spec", push_site: str) -> dict:
+    """The spec's ``[push_points]`` (name -> site name, in order), or one point "push" at
+    ``sites.push``."""
+    table = spec.get("push_points", dict, None)
+    if table is None:
+        return {"push": push_site}
+    if not table:
+        raise RobotModelError(f"{spec.path}: [push_points] is empty: name at least one site "
+                              f"(e.g. torso = {push_site!r}) or leave the table out")
+    for k, v in table.items():
+        if not isinstance(v, str):
+            raise RobotModelError(f"{spec.path}: push_points.{k} = {v!r} must be a site name")
+    return dict(table)
+
+
+def push_point_names(name_or_path: str | Path) -> tuple[str, ...]:
+    """The names of a robot's push points (``Push.point`` indexes them in this order), from
+    its spec alone (no model is built)."""
+    _, spec = _read_spec(name_or_path)
+    return tuple(_push_points(spec, spec.get("sites.push", str)))
 
 
 class _Contacts(NamedTuple):

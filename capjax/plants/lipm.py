@@ -27,7 +27,7 @@ from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params a
 from capjax._struct import pytree_dataclass
 from capjax.errors import ArgumentError, ConfigError, ConfigWarning
 from capjax.footguided import project_to_box, sole_box
-from capjax.push import push_force
+from capjax.push import as_pushes, first_push, push_force, validate_pushes
 from capjax.records import Record, initial_record_fields, update_record_fields  # noqa: F401  (capjax.plants.lipm.Record)
 
 
@@ -125,10 +125,13 @@ def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
     Single-robot and pure: ``jax.vmap`` over pushes and/or parameters outside, ``jax.jit``
     with ``config`` static, ``jax.grad`` of ``Record.margin`` w.r.t. float parameters.
     Validation of concrete inputs happens here (it is skipped for traced values).
+    ``push``: a :class:`capjax.Push` or a tuple of them (several pushes; their forces add,
+    and the records count "from the push" from the first one's onset). ``Push.point`` and
+    ``Push.height`` do not matter here: the LIPM is a point mass.
     """
     _check_args("simulate", params, gait, push, config)
     params.validate(gait)
-    push.validate()
+    validate_pushes(push)
     _check_onset("push", push, config)
     dtype = jnp.dtype(config.dtype)
     params, gait, push = _cast(params, dtype), _cast(gait, dtype), _cast(push, dtype)
@@ -160,7 +163,7 @@ def simulate(params, gait, push, config: LipmConfig = LipmConfig()):
         rec1 = Record(**update_record_fields(
             rec, cmd, live=live, fell_now=fell_now, diverged_now=diverged_now, time=t_now,
             theta_abs=jnp.abs(ps.theta), steps=gs_next.steps, step_index=gs.steps,
-            onset=push.onset))
+            onset=first_push(push).onset))
         out = None
         if config.record_trajectory:
             out = dict(time=t_now, com=ps.com, com_vel=ps.com_vel, cp=cmd.cp, zmp=cmd.zmp,
@@ -186,7 +189,7 @@ def simulate_batch(params, gait, pushes, config: LipmConfig = LipmConfig(), para
     """
     _check_args("simulate_batch", params, gait, pushes, config, push_name="pushes")
     params.validate(gait)
-    pushes.validate()
+    validate_pushes(pushes, "pushes")
     _check_onset("pushes", pushes, config)
     _check_batch(params, pushes, params_axes)
     fn = lambda p, q: simulate(p, gait, q, config)
@@ -197,6 +200,9 @@ def _check_args(fn: str, params, gait, push, config, push_name: str = "push") ->
     """Each argument of the kind its position takes (swapped or missing arguments would
     fail deep inside JAX with no argument named)."""
     from capjax.params import ControllerParams, GaitParams, Push
+    if isinstance(push, (tuple, list)) and push:  # several pushes: each a Push
+        as_pushes(push, f"{fn}({push_name}=...)")
+        push = push[0]
     for arg, value, kind in (("params", params, ControllerParams), ("gait", gait, GaitParams),
                              (push_name, push, Push), ("config", config, LipmConfig)):
         if not isinstance(value, kind):
@@ -211,6 +217,13 @@ def _check_args(fn: str, params, gait, push, config, push_name: str = "push") ->
 def _check_onset(name: str, push, config: LipmConfig) -> None:
     """A push that starts after the rollout ends is never applied: every such rollout
     would read as "recovered"."""
+    pushes = as_pushes(push, name)
+    for i, p in enumerate(pushes):
+        _check_one_onset(name if len(pushes) == 1 and not isinstance(push, (tuple, list))
+                         else f"{name}[{i}]", p, config)
+
+
+def _check_one_onset(name: str, push, config) -> None:
     v = prm._concrete(push.onset)
     if v is not None and np.any(v >= config.duration):
         raise ConfigError(f"{name}.onset = {float(np.max(v)):g} s must be before the end of "
@@ -221,9 +234,11 @@ def _check_batch(params, pushes, params_axes) -> None:
     """Every batched leaf (all of ``pushes``', ``params``' where ``params_axes`` is 0) an
     array of one common leading length, named when not (vmap's error names none)."""
     sizes = {}
-    for f in dataclasses.fields(pushes):
-        if getattr(pushes, f.name) is not None:  # None: an empty subtree (Push.shape/ramp)
-            sizes[f"pushes.{f.name}"] = jnp.shape(getattr(pushes, f.name))
+    many = isinstance(pushes, (tuple, list))
+    for i, q in enumerate(as_pushes(pushes, "pushes")):
+        for f in dataclasses.fields(q):
+            if getattr(q, f.name) is not None:  # None: an empty subtree (Push.shape/ramp)
+                sizes[f"pushes{f'[{i}]' if many else ''}.{f.name}"] = jnp.shape(getattr(q, f.name))
     if isinstance(params_axes, int):  # an in_axes prefix: every leaf
         params_axes = jax.tree_util.tree_map(lambda _: params_axes, params)
     if params_axes is not None:

@@ -80,7 +80,7 @@ from capjax._check import check_range
 from capjax._math import safe_norm
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
-from capjax.push import push_force
+from capjax.push import as_pushes, first_push, one_push_force, push_force, validate_pushes
 from capjax.records import (MjxRecord, initial_mjx_record_fields,
                             update_mjx_record_fields)
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib
@@ -478,6 +478,10 @@ class MjxPlant:
         self.ctrl_fall = np.asarray(r.ctrl_fall)
         self.torso = int(r.body_id[r.torso_body])
         self.push_site = int(r.site_id[r.push_site])
+        #: the robot's named push points (Push.point indexes them), their sites and bodies
+        self.push_points = tuple(r.push_points)
+        self.point_sites = np.array([r.site_id[s] for s in r.push_points.values()], np.int32)
+        self.point_bodies = np.asarray(m.site_bodyid[self.point_sites], np.int32)
         self.timestep = float(m.opt.timestep)
         self.com0 = float(r.model_com_height)
         sole_site = [int(r.site_id[s]) for s in r.sole_sites]
@@ -502,7 +506,8 @@ class MjxPlant:
 
         def rollout(params, gait, push, model=None, noise=None):
             params.validate(gait)
-            push.validate()
+            validate_pushes(push)
+            self._check_points(push)
             for x in (model, noise):
                 if x is not None:
                     x.validate()
@@ -516,11 +521,13 @@ class MjxPlant:
                                                                          self.model_index),
                 physics_step=self.physics_step, est=self.est_consts, layout=self.layout,
                 ikc=self.ik_consts, model_index=self.model_index, plant=plant,
-                torso=self.torso, push_site=self.push_site, dt=dt,
+                torso=self.torso, push_site=self.push_site,
+                point_sites=jnp.asarray(self.point_sites),
+                point_bodies=jnp.asarray(self.point_bodies), dt=dt,
                 omega=lipm.omega(params.com_height), com0=self.com0, weight=weight,
                 # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
                 am_track_min=0.01 * weight, dtype=self.d0.qpos.dtype)
-            carry0 = _batched_as(push.magnitude, initial_carry(config, c, self.d0, self.com_xy0))
+            carry0 = _batched_as(first_push(push).magnitude, initial_carry(config, c, self.d0, self.com_xy0))
 
             def step(carry, _):
                 return tick(config, c, *carry)
@@ -532,6 +539,26 @@ class MjxPlant:
         # reverse mode fails at once, naming forward mode (not JAX's while_loop message)
         from capjax._autodiff import forward_mode_only
         return forward_mode_only(rollout, "MjxPlant.rollout_fn")
+
+    def point_index(self, name: str) -> int:
+        """``Push.point`` of the push point ``name`` (ConfigError naming the allowed ones)."""
+        if name not in self.push_points:
+            raise ConfigError(f"push point {name!r} is not one of {self.robot.name}'s: allowed "
+                              f"points are {', '.join(map(repr, self.push_points))} "
+                              f"([push_points] of {self.robot.spec_path})")
+        return self.push_points.index(name)
+
+    def _check_points(self, push) -> None:
+        """Every concrete ``Push.point`` an index of one of the robot's push points."""
+        many = isinstance(push, (tuple, list))
+        for i, p in enumerate(as_pushes(push)):
+            v = prm._concrete(p.point)
+            if v is not None and np.any(v >= len(self.push_points)):
+                raise ConfigError(
+                    f"push{f'[{i}]' if many else ''}.point = {float(np.max(v)):g} must be an "
+                    f"index into {self.robot.name}'s push points: 0 to "
+                    f"{len(self.push_points) - 1} for "
+                    + ", ".join(f"{k} {n!r}" for k, n in enumerate(self.push_points)))
 
 
 # --- The control tick, stage by stage (Fig. 3) ------------------------------------------
@@ -560,7 +587,7 @@ class RolloutConsts(NamedTuple):
 
     params: prm.ControllerParams
     gait: prm.GaitParams
-    push: object          # capjax.push.Push
+    push: object          # capjax.push.Push, or a tuple of them
     model: object         # perturb.ModelError | None
     noise: object         # perturb.SensorNoise | None
     mx: object            # nominal mjx.Model: estimator, IK
@@ -579,6 +606,8 @@ class RolloutConsts(NamedTuple):
     weight: float         # N, the robot's weight
     am_track_min: float   # N m, smallest commanded torque scored for AM tracking
     dtype: object
+    point_sites: jax.Array | None = None   # (P,) site id of each named push point
+    point_bodies: jax.Array | None = None  # (P,) the body each of them is on
 
 
 def _stage(name):
@@ -935,7 +964,10 @@ class PushWrench(NamedTuple):
 
 @_stage("push")
 def push_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
-    """The push, as an external force on the torso at ``Push.height`` (world frame)."""
+    """The push, as an external force on the torso at ``Push.height`` (world frame); with
+    ``Push.point`` or several pushes, :func:`_pushes_wrench`."""
+    if isinstance(c.push, (tuple, list)) or c.push.point is not None:
+        return _pushes_wrench(c, d, e, time)
     f_xy = push_force(c.push, time, c.dt)
     f = jnp.concatenate([f_xy, jnp.zeros(1)])
     p_app = d.site_xpos[c.push_site].at[2].set(c.push.height)
@@ -945,6 +977,31 @@ def push_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
     # as foot force sensors would measure it)
     tau_push = jnp.cross(p_app - e.com, f)[:2]
     xfrc = jnp.zeros_like(d.xfrc_applied).at[c.torso].set(jnp.concatenate([f, torque]))
+    return PushWrench(xfrc=xfrc, f_xy=f_xy, tau_push=tau_push)
+
+
+def _pushes_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
+    """Each push at its own point (its site's x, y, z = its height, on the site's body; no
+    point: ``sites.push`` on the torso); forces, body wrenches and the torques about the
+    COG add. (A lone push without a point takes :func:`push_wrench`'s own lines, which
+    keep today's numbers.)"""
+    xfrc = jnp.zeros_like(d.xfrc_applied)
+    f_xy = jnp.zeros(2, d.xfrc_applied.dtype)
+    tau_push = jnp.zeros(2, d.xfrc_applied.dtype)
+    for p in as_pushes(c.push):
+        f2 = one_push_force(p, time, c.dt)
+        f = jnp.concatenate([f2, jnp.zeros(1)])
+        if p.point is None:
+            site, body = c.push_site, c.torso
+        else:
+            # (a batched index: gathered, and scattered into its body's row below)
+            k = jnp.asarray(p.point).astype(jnp.int32)
+            site, body = c.point_sites[k], c.point_bodies[k]
+        p_app = d.site_xpos[site].at[2].set(p.height)
+        torque = jnp.cross(p_app - d.xipos[body], f)
+        xfrc = xfrc.at[body].add(jnp.concatenate([f, torque]))
+        f_xy = f_xy + f2
+        tau_push = tau_push + jnp.cross(p_app - e.com, f)[:2]
     return PushWrench(xfrc=xfrc, f_xy=f_xy, tau_push=tau_push)
 
 
@@ -1050,7 +1107,7 @@ def record(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, gs1, rec: Mjx
     rec1 = MjxRecord(**update_mjx_record_fields(
         rec, cmd, live=live, fell_now=fell_now, diverged_now=diverged_now, time=time,
         theta_abs=jnp.abs(e.root_tilt), steps=gs1.steps, step_index=gs.steps,
-        onset=c.push.onset, fall_contact=e.fall_contact, slip=slip_now, com_x=e.com[0],
+        onset=first_push(c.push).onset, fall_contact=e.fall_contact, slip=slip_now, com_x=e.com[0],
         fall_posture_error=jnp.max(jnp.abs(phys.next.qpos[c.plant.ctrl_qadr]
                                            - c.plant.ctrl_fall)),
         ang_mom_abs=jnp.abs(sensed.l_meas[:2]), touchdown=td_now, touchdown_error=td_err,

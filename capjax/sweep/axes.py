@@ -21,7 +21,33 @@ from capjax.sweep._checks import _fmt_allowed, _num
 # ---- vocabulary ---------------------------------------------------------------------------
 
 #: Axes whose values are names, not numbers.
-_CATEGORICAL = ("support", "strategy_set", "shape")
+_CATEGORICAL = ("support", "strategy_set", "shape", "point")
+
+
+def push_axis(name: str) -> tuple[int, str] | None:
+    """(push index from 0, setting) of a push axis: ``magnitude`` -> (0, "magnitude"),
+    the second push's ``push.2.magnitude`` -> (1, "magnitude"); None for other axes.
+    ConfigError for a ``push.N.KEY`` name that is not one."""
+    if name in PUSH_AXES:
+        return 0, name
+    parts = name.split(".")
+    if parts[0] != "push":
+        return None
+    if len(parts) != 3 or not parts[1].isdigit() or parts[2] not in PUSH_AXES:
+        raise ConfigError(f"axis {name!r}: the axes of the second and later pushes are "
+                          f"push.N.KEY with N = 2, 3, ... (the [push.N] table) and KEY one of "
+                          f"{_fmt_allowed(PUSH_AXES)}, e.g. 'push.2.magnitude'")
+    k = int(parts[1])
+    if k < 2:
+        raise ConfigError(f"axis {name!r}: the first push's axes are the plain names "
+                          f"({parts[2]!r}); push.N.{parts[2]} is for the N-th push, N >= 2")
+    return k - 1, parts[2]
+
+
+def _base(name: str) -> str:
+    """A push axis's setting (``push.2.step`` -> ``step``), other axes' own name."""
+    pa = push_axis(name) if name.startswith("push.") else None
+    return name if pa is None else pa[1]
 
 #: Cumulative ablation sets: name -> (step_position, step_timing, angular_momentum,
 #: fall_detection). ``fall_mode`` keeps the base value.
@@ -125,9 +151,9 @@ class Axis:
 
     @functools.cached_property
     def _array(self) -> np.ndarray:  # built once: take() reads it for every chunk
-        if self.name in _CATEGORICAL:
+        if _base(self.name) in _CATEGORICAL:
             return np.array(self.values, dtype=object)
-        if self.name == "step":
+        if _base(self.name) == "step":
             return np.asarray(self.values, dtype=np.int64)
         if self.values_ is None:
             return self._numeric().astype(np.float64)
@@ -153,8 +179,9 @@ ERROR_AXES = {**{f"model.{k}": ("model", u) for k, u in MODEL_UNITS.items()},
 
 
 def _axis_kind(name: str) -> tuple[str, str]:
-    if name in PUSH_AXES:
-        return "push", PUSH_AXES[name]
+    pa = push_axis(name)
+    if pa is not None:
+        return "push", PUSH_AXES[pa[1]]
     if name in ERROR_AXES:
         return ERROR_AXES[name]
     if name == "strategy_set":
@@ -162,7 +189,8 @@ def _axis_kind(name: str) -> tuple[str, str]:
     if name in param_paths():
         return "param", param_units(name)
     raise ConfigError(
-        f"unknown axis {name!r}: allowed axes are the push axes {_fmt_allowed(PUSH_AXES)}, "
+        f"unknown axis {name!r}: allowed axes are the push axes {_fmt_allowed(PUSH_AXES)} "
+        f"(push.N.KEY for the N-th push of a [push.N] table), "
         f"'strategy_set', the ControllerParams leaves {_fmt_allowed(param_paths())}, and "
         f"the robot's errors {_fmt_allowed(ERROR_AXES)}")
 
@@ -170,6 +198,7 @@ def _axis_kind(name: str) -> tuple[str, str]:
 def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis:
     kind, units = _axis_kind(name)
     w = f"{where}.{name}"
+    full, name = name, _base(name)  # (the checks below are those of the push setting)
     if not isinstance(d, Mapping):
         if isinstance(d, (list, tuple)):
             d = {"values": list(d)}
@@ -199,6 +228,12 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
             for v in vals:
                 _check_shape(f"{w}.values", v)
             values = tuple(vals)
+        elif name == "point":  # (the robot's names: checked by the grid, which knows it)
+            for v in vals:
+                if not isinstance(v, str):
+                    raise ConfigError(f"{w}: push point {v!r} must be a name (a string, one "
+                                      f"of the robot's [push_points])")
+            values = tuple(vals)
         elif name == "strategy_set":
             for v in vals:
                 if v not in STRATEGY_SETS:
@@ -210,7 +245,7 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
                            for i, v in enumerate(vals))
         if len(set(values)) != len(values):
             raise ConfigError(f"{w}: values repeat ({list(values)})")
-        return Axis(name, values, kind, units)
+        return Axis(full, values, kind, units)
     num = _num(f"{w}.num", d["num"], integer=True)
     if num < 1:
         raise ConfigError(f"{w}: empty range (num = {num}): need num >= 1")
@@ -222,7 +257,7 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
             raise ConfigError(f"{w}: empty range (start = stop = {a:g} with num = {num})")
         # rounded to 12 decimals so that e.g. 0.15 and 0.0 are exact coordinates (lazy:
         # see Axis)
-        return Axis(name, None, kind, units, span=(a, b, num))
+        return Axis(full, None, kind, units, span=(a, b, num))
     r = d["random"]
     if not isinstance(r, Mapping) or not {"low", "high"} <= set(r) <= {"low", "high", "method"}:
         raise ConfigError(f"{w}.random must be a table {{low, high}} or {{low, high, method}}, "
@@ -238,7 +273,7 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
     # so the axes after this one draw what they would have drawn
     state = rng.bit_generator.state
     rng.bit_generator.advance(num)
-    return Axis(name, None, kind, units, random=True, draw=(lo, hi, num, state),
+    return Axis(full, None, kind, units, random=True, draw=(lo, hi, num, state),
                 sampling=method)
 
 
@@ -295,12 +330,23 @@ def _parse_axes(table: Any, rng, where: str, seed: int = 0) -> tuple[Axis, ...]:
     items = []
     for n, d in table.items():
         nested = n in ("model", "sensing") and isinstance(d, Mapping)
+        if n == "push" and isinstance(d, Mapping):  # push.2.magnitude unquoted: two levels
+            for k, sub in d.items():
+                if not isinstance(sub, Mapping) or not k.isdigit():
+                    raise ConfigError(f"[{where}].push.{k}: the later pushes' axes are "
+                                      f"push.N.KEY = {{...}} (N = 2, 3, ...), e.g. "
+                                      f"push.2.magnitude = {{values = [50, 100]}}")
+                items += [(f"push.{k}.{kk}", v) for kk, v in sub.items()]
+            continue
         items += [(f"{n}.{k}", v) for k, v in d.items()] if nested else [(n, d)]
     axes = tuple(_parse_axis(str(n), d, rng, where) for n, d in items)
     names = [a.name for a in axes]
     for a, b in (("onset", "phase"), ("onset", "support"), ("onset", "step")):
-        if a in names and b in names:
-            raise ConfigError(f"[{where}]: axes {a!r} and {b!r} exclude each other")
+        for pre in sorted({n.rsplit(".", 1)[0] + "." if n.startswith("push.") else ""
+                           for n in names if push_axis(n) is not None}):
+            if pre + a in names and pre + b in names:
+                raise ConfigError(f"[{where}]: axes {pre + a!r} and {pre + b!r} exclude "
+                                  f"each other")
     if "strategy_set" in names and any(n.startswith("strategies.") for n in names):
         raise ConfigError(f"[{where}]: axis 'strategy_set' excludes 'strategies.*' axes")
     if "am_inertia" in names and any(n.startswith("am_inertia.") for n in names):
@@ -322,10 +368,11 @@ DIRECTION_RANGE = (-360.0, 360.0)
 
 def _check_axis_range(a: Axis, where: str) -> None:
     """Each push axis within its range, from its bounds (no values are built)."""
-    if a.kind != "push" or a.name in _CATEGORICAL:
+    if a.kind != "push" or _base(a.name) in _CATEGORICAL:
         return
     lo, hi = (float(x) for x in a.bounds)
     w = f"{where}.{a.name}"
+    a = dataclasses.replace(a, name=_base(a.name))  # (the setting's checks, named as given)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ConfigError(f"{w}: values must be finite")
     checks = {"magnitude": (0, "N"), "impulse": (0, "N s"), "onset": (0, "s"),

@@ -62,7 +62,7 @@ def run_boundary(spec: SweepSpec, *, chunk: int | None = None, devices=None,
     else:
         chunk = effective_chunk(n, chunk, len(devs), spec.plant)
     runner = Runner(spec.config, chunk, devs, announce=_is_writer(),
-                    errors=spec.boundary_has_errors)
+                    errors=spec.boundary_has_errors, push_layout=grid.push_layout)
     t_setup, t_compile = _compile_times_since(t_call)
     if _is_writer():
         _report_compile(runner, spec, t_setup, t_compile)

@@ -157,7 +157,7 @@ def _run_sweep(spec, out, chunk, devices, max_chunks, on_chunk, progress, force)
     # (the compile lines print with or without the progress bar: minutes of silence
     # otherwise)
     runner = (Runner(spec.config, round_up(chunk, len(devs)), devs, announce=writer,
-                     errors=spec.has_errors)
+                     errors=spec.has_errors, push_layout=grid.push_layout)
               if todo else None)
     t_setup, t_compile = _compile_times_since(t_call)
     _sigint.check()  # a Ctrl-C during the compilation

@@ -163,11 +163,14 @@ class Runner:
 
     ``compile_time`` (s) is the time spent compiling in this runner (0 on a cache hit);
     ``setup_time`` (s) the time spent building the plant (MJX: loading the robot model and
-    its first forward pass; 0 for the LIPM or when cached).
+    its first forward pass; 0 for the LIPM or when cached). ``push_layout``: the pushes a
+    chunk takes, one bool per push (whether it has a ``Push.point`` leaf;
+    :attr:`Grid.push_layout`); ``(False,)``, one Push without a point, is the program of a
+    lone push; more entries take a tuple of Push.
     """
 
     def __init__(self, config, chunk: int, devices=None, announce: bool = False,
-                 errors: bool = False):
+                 errors: bool = False, push_layout: tuple = (False,)):
         import jax
         from jax.sharding import NamedSharding, PartitionSpec
 
@@ -190,7 +193,11 @@ class Runner:
         self.mesh = parallel.batch_mesh(self.devices)
         self._replicated = NamedSharding(self.mesh, PartitionSpec())
         self.dtype = np.dtype(config.dtype)
-        key = (config, self.chunk, tuple(d.id for d in self.devices), self.errors)
+        self.push_layout = tuple(bool(x) for x in push_layout)
+        if not self.push_layout:
+            raise ConfigError("Runner(push_layout=()): a rollout takes at least one push")
+        key = (config, self.chunk, tuple(d.id for d in self.devices), self.errors,
+               self.push_layout)
         self.compile_time = self.setup_time = 0.0
         if key not in _COMPILED:
             with _precision(config):
@@ -203,7 +210,10 @@ class Runner:
                 if self.plant == "mjx":
                     self.setup_time = time.perf_counter() - t0
                 p0 = _broadcast_params(ControllerParams(), self.chunk)
-                q0 = Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0, 0.0, 0.25)))
+                q0 = tuple(Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0, 0.0, 0.25)),
+                                point=np.zeros(self.chunk) if pt else None)
+                           for pt in self.push_layout)
+                q0 = q0[0] if len(q0) == 1 else q0
                 args = self._put(p0, GaitParams(), q0, self._errors(None))
                 if announce:  # (a full-body compile is silent for 30 s to minutes)
                     print(f"compiling the {self.chunk}-cell batch"
@@ -247,11 +257,16 @@ class Runner:
         cast = lambda t: jax.tree_util.tree_map(lambda x: np.asarray(x, self.dtype), t)
         # (the executable takes every push with its profile leaves: a Push built without
         # them, e.g. by the API or the benchmark, is the constant profile)
-        n = np.shape(pushes.magnitude)
-        if pushes.shape is None:
-            pushes = pushes.replace(shape=np.zeros(n))
-        if pushes.ramp is None:
-            pushes = pushes.replace(ramp=np.full(n, 0.25))
+        def profiled(q):
+            n = np.shape(q.magnitude)
+            if q.shape is None:
+                q = q.replace(shape=np.zeros(n))
+            if q.ramp is None:
+                q = q.replace(ramp=np.full(n, 0.25))
+            return q
+
+        pushes = (tuple(map(profiled, pushes)) if isinstance(pushes, (tuple, list))
+                  else profiled(pushes))
         out = (parallel.shard_batch(cast(params), self.mesh),
                jax.device_put(cast(gait), self._replicated),
                parallel.shard_batch(cast(pushes), self.mesh))
@@ -264,7 +279,13 @@ class Runner:
         cell); returns a handle for :meth:`fetch`. ``errors``: the chunk's (ModelError,
         SensorNoise) of the full-body plant (:meth:`Grid.errors`; None: none)."""
         import jax
-        n = len(pushes.magnitude)
+        from capjax.push import as_pushes, first_push
+        layout = tuple(q.point is not None for q in as_pushes(pushes, "pushes"))
+        if layout != self.push_layout:
+            raise ConfigError(f"these pushes (one per entry, whether it has a point: {layout}) "
+                              f"are not the ones this Runner was compiled for "
+                              f"(push_layout = {self.push_layout})")
+        n = len(first_push(pushes).magnitude)
         if not 0 < n <= self.chunk:
             raise ValueError(f"{n} cells do not fit a chunk of {self.chunk}")
         if errors is not None and not self.errors:

@@ -20,7 +20,7 @@ from capjax.errors import ArgumentError, ConfigError
 from capjax.params import ControllerParams, GaitParams
 from capjax.sweep._checks import _check_keys, _fmt_allowed, _num, _spec_names
 from capjax.sweep.axes import (_SIZE_KEYS, PUSH_AXES, Axis, _check_axis_range, _check_shape,
-                               _parse_axes)
+                               _parse_axes, push_axis)
 from capjax.sweep.grid import Grid
 from capjax.sweep.mjx_setup import _mjx_setup
 
@@ -72,12 +72,19 @@ class SweepSpec:
     config: Any  # capjax.LipmConfig
     gait: GaitParams
     params: ControllerParams
-    push: Mapping[str, Any]
+    push: Mapping[str, Any]  # the first push's [push] keys
     axes: tuple[Axis, ...]
     boundary: BoundarySpec | None
     raw: Mapping[str, Any]
     model: Any = None    # capjax.perturb.ModelError: the [model] table (full body only)
     sensing: Any = None  # capjax.perturb.SensorNoise: the [sensing] table
+    #: every push's keys: ``push``, then [push.2], [push.3], ... (() reads as (push,))
+    pushes: tuple = ()
+
+    @property
+    def n_pushes(self) -> int:
+        """Pushes per rollout: 1 + the numbered [push.N] tables."""
+        return max(1, len(self.pushes))
 
     def __eq__(self, other):
         return isinstance(other, SweepSpec) and _canon(self.raw) == _canon(other.raw)
@@ -145,27 +152,62 @@ def _override(obj, table: Mapping, where: str):
 
 
 
-def _parse_push(table: Mapping) -> dict[str, Any]:
+def _parse_push(table: Mapping) -> tuple[dict[str, Any], ...]:
+    """The pushes of a ``[push]`` table: its own keys are the first push, each numbered
+    sub-table ``[push.2]``, ``[push.3]``, ... (consecutive) one more push with the same keys
+    (unset keys take a lone push's defaults, not the first push's)."""
+    if table is not None and not isinstance(table, Mapping):
+        raise ConfigError(f"[push] must be a table, got {table!r}")
+    table = dict(table or {})
+    more = {k: table.pop(k) for k in list(table) if str(k).isdigit()}
+    nums = sorted(int(k) for k in more)
+    if nums and nums != list(range(2, len(nums) + 2)):
+        raise ConfigError(f"push: numbered push tables {[f'push.{k}' for k in nums]} must be "
+                          f"push.2, push.3, ... without gaps (the [push] table itself is push 1)")
+    out = [_parse_one_push(table, "push")]
+    for k in nums:
+        sub = more[str(k)]
+        if not isinstance(sub, Mapping):
+            raise ConfigError(f"push.{k} = {sub!r} must be a table ([push.{k}]) of "
+                              f"{_fmt_allowed(PUSH_AXES)}")
+        out.append(_parse_one_push(sub, f"push.{k}"))
+    return tuple(out)
+
+
+def _parse_one_push(table: Mapping, where: str) -> dict[str, Any]:
     allowed = tuple(PUSH_AXES)
-    table = dict(_check_keys("push", table, allowed))
+    try:
+        table = dict(_check_keys(where, table, allowed))
+    except ConfigError as e:
+        if where == "push":  # (a sub-table name that is not a number)
+            bad = [k for k in table if isinstance(table[k], Mapping)]
+            if bad:
+                raise ConfigError(f"{e}; more pushes are numbered tables [push.2], "
+                                  f"[push.3], ... (got [push.{bad[0]}])") from None
+        raise
     if "onset" in table and "phase" in table:
-        raise ConfigError("push.onset and push.phase exclude each other")
+        raise ConfigError(f"{where}.onset and {where}.phase exclude each other")
     if all(k in table for k in _SIZE_KEYS):
-        raise ConfigError("push.magnitude, push.impulse and push.duration are all given: give "
-                          "two of them (peak and impulse, peak and duration, or impulse and "
-                          "duration); the third follows from the push shape")
+        raise ConfigError(f"{where}.magnitude, {where}.impulse and {where}.duration are all "
+                          f"given: give two of them (peak and impulse, peak and duration, or "
+                          f"impulse and duration); the third follows from the push shape")
     out: dict[str, Any] = {}
     for k, v in table.items():
         if k == "support":
             if v not in ("right", "left"):
-                raise ConfigError(f"push.support = {v!r} must be 'right' or 'left'")
+                raise ConfigError(f"{where}.support = {v!r} must be 'right' or 'left'")
             out[k] = v
         elif k == "shape":
-            _check_shape("push.shape", v)
+            _check_shape(f"{where}.shape", v)
+            out[k] = v
+        elif k == "point":  # (checked against the robot's push points by the grid)
+            if not isinstance(v, str):
+                raise ConfigError(f"{where}.point = {v!r} must be the name of one of the "
+                                  f"robot's push points (its [push_points], e.g. 'pelvis')")
             out[k] = v
         else:
-            out[k] = _num(f"push.{k}", v, integer=k == "step")
-            _check_axis_range(Axis(k, (out[k],), "push", PUSH_AXES[k]), "push")
+            out[k] = _num(f"{where}.{k}", v, integer=k == "step")
+            _check_axis_range(Axis(k, (out[k],), "push", PUSH_AXES[k]), where)
     return out
 
 
@@ -401,7 +443,8 @@ def _build_spec(raw: dict) -> SweepSpec:
     gait.validate()
     params = _override(base_params, raw.get("params") or {}, "params")
     params.validate(gait)
-    push = _parse_push(raw.get("push") or {})
+    pushes = _parse_push(raw.get("push") or {})
+    push = pushes[0]
     from capjax.perturb import ModelError, SensorNoise
     model = _override(ModelError(), raw.get("model") or {}, "model")
     sensing = _override(SensorNoise(), raw.get("sensing") or {}, "sensing")
@@ -454,7 +497,7 @@ def _build_spec(raw: dict) -> SweepSpec:
     spec = SweepSpec(name=name, description=str(raw.get("description", "")), robot=robot,
                      plant=plant, seed=seed, config=config, gait=gait, params=params,
                      push=push, axes=axes, boundary=boundary, raw=raw, model=model,
-                     sensing=sensing)
+                     sensing=sensing, pushes=pushes)
     # resolve the push of every cell once now, so errors show before any compilation
     if axes:
         spec.grid().validate()
