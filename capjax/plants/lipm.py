@@ -200,7 +200,7 @@ def _check_args(fn: str, params, gait, push, config, push_name: str = "push") ->
     """Each argument of the kind its position takes (swapped or missing arguments would
     fail deep inside JAX with no argument named)."""
     from capjax.params import ControllerParams, GaitParams, Push
-    if isinstance(push, (tuple, list)) and push:  # several pushes: each a Push
+    if isinstance(push, (tuple, list)):  # several pushes: each a Push
         as_pushes(push, f"{fn}({push_name}=...)")
         push = push[0]
     for arg, value, kind in (("params", params, ControllerParams), ("gait", gait, GaitParams),

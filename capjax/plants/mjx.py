@@ -999,7 +999,7 @@ def _pushes_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
             site, body = c.point_sites[k], c.point_bodies[k]
         p_app = d.site_xpos[site].at[2].set(p.height)
         torque = jnp.cross(p_app - d.xipos[body], f)
-        xfrc = xfrc.at[body].add(jnp.concatenate([f, torque]))
+        xfrc = xfrc.at[body].add(jnp.concatenate([f, torque]).astype(xfrc.dtype))
         f_xy = f_xy + f2
         tau_push = tau_push + jnp.cross(p_app - e.com, f)[:2]
     return PushWrench(xfrc=xfrc, f_xy=f_xy, tau_push=tau_push)

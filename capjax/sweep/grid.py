@@ -130,8 +130,8 @@ class Grid:
             pre = self._prefix(k)
             src = (f"{self._where}.{pre}point" if any(a.name == pre + "point" for a in self.axes)
                    else f"{pre or 'push.'}point")
-            raise ConfigError(f"{src}: push point {bad[0]!r} is not one of robot "
-                              f"{self.spec.robot!r}'s: allowed points are "
+            raise ConfigError(f"{src}: {bad[0]!r} is not a push point of robot "
+                              f"{self.spec.robot!r}: allowed points are "
                               f"{', '.join(map(repr, allowed))} (its [push_points])")
         return np.array([allowed.index(v) for v in names], float)
 
