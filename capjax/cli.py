@@ -668,9 +668,11 @@ def cmd_render(args) -> int:
         render.check_video_output(args.out)
         if args.fps < 1:
             raise ConfigError(f"--fps {args.fps}: fps = {args.fps} must be >= 1")
-    print(f"render: {plant} rollout of {robot}, {duration:g} s, push {float(push.magnitude):.0f} N x "
-          f"{float(push.duration):g} s at {np.rad2deg(float(push.direction)):.0f} deg, onset "
-          f"{float(push.onset):.2f} s", flush=True)
+    from capjax.push import as_pushes
+    shown = "; ".join(f"{float(q.magnitude):.0f} N x {float(q.duration):g} s at "
+                      f"{np.rad2deg(float(q.direction)):.0f} deg, onset {float(q.onset):.2f} s"
+                      for q in as_pushes(push))
+    print(f"render: {plant} rollout of {robot}, {duration:g} s, push {shown}", flush=True)
     traj = render.trajectory(spec.config, params, spec.gait, push, announce=True)
     rec = traj["record"]
     print(f"outcome: {render.outcome(rec)} (margin {float(rec['margin']):.4g} m, "

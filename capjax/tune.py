@@ -170,6 +170,10 @@ def load_tune_spec(source: str | Path | Mapping[str, Any]) -> TuneSpec:
     if objective != "boundary" and "boundary" in table:
         raise ConfigError("tune.boundary is read only with tune.objective = \"boundary\"")
     rest = {k: v for k, v in raw.items() if k != "tune"}
+    more = [f"[push.{k}]" for k in (rest.get("push") or {}) if str(k).isdigit()]
+    if more:  # (the objectives size and count one push; several are a sweep's for now)
+        raise ConfigError(f"{', '.join(more)}: capjax tune trains on one push per rollout; "
+                          f"several pushes ([push.2], ...) are for capjax sweep")
     if objective == "boundary":
         if "boundary" in rest:
             raise ConfigError("a tune spec with tune.objective = \"boundary\" takes its "

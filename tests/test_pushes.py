@@ -308,3 +308,48 @@ def test_lipm_sweep_over_the_second_push(tmp_path):
                                       one[k].values, err_msg=k)
     assert not one.fell.any() and two.fell.sel({"push.2.impulse": 200.0}).all()
     np.testing.assert_allclose(two.push2_impulse.sel({"push.2.impulse": 200.0}), 200.0)
+
+
+# ---- the one compiled full-body rollout -----------------------------------------------------
+
+def test_full_body_sweep_with_two_pushes_and_a_point_axis():
+    """Spec -> grid -> Runner (push_layout (True, True)) -> the MJX rollout: the batched
+    point reaches the physics (the two cells differ only in it) and a second push runs."""
+    spec = sweep.load_spec("""
+robot = "chidori"
+plant = "mjx"
+[simulation]
+duration = 1.0
+standing_time = 0.9
+[push]
+magnitude = 150
+duration = 0.1
+onset = 0.3
+height = 1.0
+[push.2]
+magnitude = 100
+duration = 0.1
+onset = 0.6
+direction = 90
+height = 0.78
+point = "pelvis"
+[axes]
+point = {values = ["torso", "pelvis"]}
+""")
+    g = spec.grid()
+    assert g.push_layout == (True, True)
+    ds = sweep.run_sweep(spec, progress=False)
+    assert not ds.diverged.any() and not ds.fell.any()
+    assert np.all(np.isfinite(ds.margin)) and np.all(np.isfinite(ds.theta_max))
+    np.testing.assert_array_equal(ds.push2_onset, [0.6, 0.6])
+    # the same pushes but for the first one's body: the robot moved differently
+    t, p = (ds.sel(point=k) for k in ("torso", "pelvis"))
+    assert any(float(t[k]) != float(p[k]) for k in ("theta_max", "margin", "cmp_offset"))
+
+
+def test_tune_refuses_several_pushes():
+    from capjax.tune import load_tune_spec
+    with pytest.raises(ConfigError, match=r"\[push.2\]: capjax tune trains on one push"):
+        load_tune_spec('plant = "lipm"\n[push]\nimpulse = 10\n[push.2]\nimpulse = 5\n'
+                       '[axes]\ndirection = {values = [0]}\n[tune]\nsteps = 1\n'
+                       '[tune.params]\nt_min = {low = 0.3, high = 0.7}\n')

@@ -50,7 +50,11 @@ follows from the profile ``shape`` ("constant", "half_sine", "trapezoid", with `
 see :class:`capjax.Push`); ``direction`` (deg, 0 = forward, 90 = left), ``onset`` (s from
 the rollout start) or ``phase`` (0-1 inside the single support given by ``support`` =
 "right"/"left" and ``step``, the occurrence of that support side, 0 = first), ``height``
-(m). ``support``, ``step``, ``shape`` and ``ramp`` may be axes too.
+(m), ``point`` (full body: one of the robot's named push points, its spec's
+``[push_points]``, e.g. "torso", "pelvis"; the LIPM ignores it). ``support``, ``step``,
+``shape``, ``ramp`` and ``point`` may be axes too. More pushes in the same rollout:
+``[push.2]``, ``[push.3]``, ... with the same keys, their axes ``push.2.magnitude``, ...;
+the forces add, and the records counted from the push start at push 1's onset.
 With a phase, ``onset = standing_time + k step_time + phase t_ss`` where
 ``k = 2 step + (support == "left")`` (walking starts on right support).
 
