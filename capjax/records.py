@@ -6,7 +6,9 @@ description are written once, beside the field).
 Both plants fill a :class:`Record`: the LIPM (:mod:`capjax.plants.lipm`) and the full
 body, whose :class:`MjxRecord` adds the :data:`MJX_RECORD_FIELDS` (both plants
 update them with the functions here: one per-step rule, :func:`per_step`).
-NaN times mean "did not happen".
+NaN times mean "did not happen". "The push onset" of the records counted from the push
+(``margin_after_push``, ``push_step``, the per-step records) is the first push's when a
+rollout has several (:func:`capjax.push.first_push`), whatever their order in time.
 """
 
 from __future__ import annotations

@@ -22,9 +22,11 @@ DT = 0.005
 _SIM = jax.jit(simulate, static_argnums=3)  # (one compile per push structure and config)
 
 
-def _lipm(push, duration=3.0, dtype="float64"):
-    """Records and trajectory of one float64 LIPM rollout (x64 on for it)."""
-    cfg = LipmConfig(duration=duration, record_trajectory=True, dtype=dtype)
+def _lipm(push):
+    """Records and trajectory of one float64 3 s LIPM rollout (x64 on for it). Every test
+    here gives each push its profile leaves, so the file compiles three programs: one
+    Push, a 1-tuple and a 2-tuple."""
+    cfg = LipmConfig(duration=3.0, record_trajectory=True, dtype="float64")
     with jax.enable_x64(True):
         push = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), push)
         rec, traj = _SIM(cj.ControllerParams(), cj.GaitParams(), push, cfg)
@@ -32,8 +34,9 @@ def _lipm(push, duration=3.0, dtype="float64"):
                 {k: np.asarray(v) for k, v in traj.items()})
 
 
-def _p(mag, onset, duration=0.1, direction=0.0, **kw):
-    return cj.Push(magnitude=mag, direction=direction, onset=onset, duration=duration, **kw)
+def _p(mag, onset, duration=0.1, direction=0.0, shape=0.0, ramp=0.25, **kw):
+    return cj.Push(magnitude=mag, direction=direction, onset=onset, duration=duration,
+                   shape=shape, ramp=ramp, **kw)
 
 
 # ---- pure functions -----------------------------------------------------------------------
@@ -89,10 +92,10 @@ def test_a_push_split_into_two_halves_moves_the_lipm_as_the_whole_push():
 
 def test_records_count_from_the_first_push_of_the_tuple():
     early, late = _p(60.0, 1.0, 0.1, 1.2), _p(60.0, 2.6, 0.1, -1.2)
-    r_el, t_el = _lipm((early, late), duration=4.0)
-    r_le, t_le = _lipm((late, early), duration=4.0)
-    r_e, _ = _lipm(early, duration=4.0)
-    r_l, _ = _lipm(late, duration=4.0)
+    r_el, t_el = _lipm((early, late))
+    r_le, t_le = _lipm((late, early))
+    r_e, _ = _lipm(early)
+    r_l, _ = _lipm(late)
     np.testing.assert_array_equal(t_el["com"], t_le["com"])  # the same forces either way
     assert r_el["push_step"] == r_e["push_step"] and r_le["push_step"] == r_l["push_step"]
     assert r_e["push_step"] != r_l["push_step"]
@@ -296,7 +299,7 @@ def test_a_push_table_that_is_not_numbered_is_named():
 def test_lipm_sweep_over_the_second_push(tmp_path):
     """A zero second push is the lone push bit for bit (another program: a tuple of two);
     a big one during the recovery step makes it fall."""
-    base = ('plant = "lipm"\n[simulation]\nduration = 4.0\n[push]\nimpulse = 25\n'
+    base = ('plant = "lipm"\n[simulation]\ndt = 0.01\nduration = 3.0\n[push]\nimpulse = 25\n'
             'duration = 0.1\nphase = 0.5\n[axes]\ndirection = {values = [0, 90]}\n')
     one = sweep.run_sweep(sweep.load_spec(base), progress=False)
     two = sweep.run_sweep(sweep.load_spec(
@@ -353,3 +356,15 @@ def test_tune_refuses_several_pushes():
         load_tune_spec('plant = "lipm"\n[push]\nimpulse = 10\n[push.2]\nimpulse = 5\n'
                        '[axes]\ndirection = {values = [0]}\n[tune]\nsteps = 1\n'
                        '[tune.params]\nt_min = {low = 0.3, high = 0.7}\n')
+
+
+def test_a_bisection_sizes_the_first_push_and_keeps_the_second():
+    s = sweep.load_spec('plant = "lipm"\n[simulation]\nduration = 3.5\n[push]\nduration = 0.1\n'
+                        'phase = 0.5\n[push.2]\nimpulse = 12\nonset = 2.0\n'
+                        '[boundary]\nover = "impulse"\nhigh = 60\n[boundary.axes]\n'
+                        'push.2.direction = {values = [0, 90]}\n')
+    g = s.boundary_grid()
+    _, (q1, q2) = g.inputs(np.arange(2), np.array([10.0, 30.0]))
+    np.testing.assert_allclose(q1.impulse, [10.0, 30.0])
+    np.testing.assert_allclose(q2.impulse, [12.0, 12.0])
+    np.testing.assert_allclose(np.rad2deg(q2.direction), [0.0, 90.0])
