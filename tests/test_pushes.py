@@ -148,8 +148,8 @@ def test_push_points_of_the_robots(chidori):
     r = chidori.robot
     assert chidori.point_bodies.tolist() == [r.body_id["torso"], r.body_id["pelvis"]]
     assert chidori.point_index("pelvis") == 1
-    with pytest.raises(ConfigError, match=r"'belly' is not one of chidori's: allowed points "
-                                          r"are 'torso', 'pelvis'"):
+    with pytest.raises(ConfigError, match=r"'belly' is not a push point of robot 'chidori': "
+                                          r"allowed points are 'torso', 'pelvis'"):
         chidori.point_index("belly")
     from capjax.robots import push_point_names
     assert push_point_names("jaxon") == ("torso", "pelvis")
@@ -368,3 +368,10 @@ def test_a_bisection_sizes_the_first_push_and_keeps_the_second():
     np.testing.assert_allclose(q1.impulse, [10.0, 30.0])
     np.testing.assert_allclose(q2.impulse, [12.0, 12.0])
     np.testing.assert_allclose(np.rad2deg(q2.direction), [0.0, 90.0])
+
+
+def test_a_point_index_beyond_the_robots_points_is_an_error(chidori):
+    with pytest.raises(ConfigError, match=r"push\[1\]\.point = 2 must be an index into "
+                                          r"chidori's push points: 0 to 1 for 0 'torso', 1 'pelvis'"):
+        chidori._check_points((cj.Push(), cj.Push(point=2.0)))
+    chidori._check_points(cj.Push(point=1.0))  # (in range: no error)

@@ -527,7 +527,8 @@ class MjxPlant:
                 omega=lipm.omega(params.com_height), com0=self.com0, weight=weight,
                 # AM tracking is scored where the command exceeds M g x 1 cm of CMP (N m).
                 am_track_min=0.01 * weight, dtype=self.d0.qpos.dtype)
-            carry0 = _batched_as(first_push(push).magnitude, initial_carry(config, c, self.d0, self.com_xy0))
+            carry0 = _batched_as(first_push(push).magnitude,
+                                 initial_carry(config, c, self.d0, self.com_xy0))
 
             def step(carry, _):
                 return tick(config, c, *carry)
@@ -543,8 +544,8 @@ class MjxPlant:
     def point_index(self, name: str) -> int:
         """``Push.point`` of the push point ``name`` (ConfigError naming the allowed ones)."""
         if name not in self.push_points:
-            raise ConfigError(f"push point {name!r} is not one of {self.robot.name}'s: allowed "
-                              f"points are {', '.join(map(repr, self.push_points))} "
+            raise ConfigError(f"{name!r} is not a push point of robot {self.robot.name!r}: "
+                              f"allowed points are {', '.join(map(repr, self.push_points))} "
                               f"([push_points] of {self.robot.spec_path})")
         return self.push_points.index(name)
 
@@ -983,8 +984,8 @@ def push_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
 def _pushes_wrench(c: RolloutConsts, d, e, time) -> PushWrench:
     """Each push at its own point (its site's x, y, z = its height, on the site's body; no
     point: ``sites.push`` on the torso); forces, body wrenches and the torques about the
-    COG add. (A lone push without a point takes :func:`push_wrench`'s own lines, which
-    keep today's numbers.)"""
+    COG add. (A lone push without a point takes :func:`push_wrench`'s own lines: the
+    program and numbers of a push before points and several pushes existed.)"""
     xfrc = jnp.zeros_like(d.xfrc_applied)
     f_xy = jnp.zeros(2, d.xfrc_applied.dtype)
     tau_push = jnp.zeros(2, d.xfrc_applied.dtype)

@@ -210,7 +210,8 @@ class Runner:
                 if self.plant == "mjx":
                     self.setup_time = time.perf_counter() - t0
                 p0 = _broadcast_params(ControllerParams(), self.chunk)
-                q0 = tuple(Push(*(np.full(self.chunk, v) for v in (0.0, 0.0, 1.0, 0.1, 1.0, 0.0, 0.25)),
+                lone = (0.0, 0.0, 1.0, 0.1, 1.0, 0.0, 0.25)  # (every leaf but point)
+                q0 = tuple(Push(*(np.full(self.chunk, v) for v in lone),
                                 point=np.zeros(self.chunk) if pt else None)
                            for pt in self.push_layout)
                 q0 = q0[0] if len(q0) == 1 else q0

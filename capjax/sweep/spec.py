@@ -20,7 +20,7 @@ from capjax.errors import ArgumentError, ConfigError
 from capjax.params import ControllerParams, GaitParams
 from capjax.sweep._checks import _check_keys, _fmt_allowed, _num, _spec_names
 from capjax.sweep.axes import (_SIZE_KEYS, PUSH_AXES, Axis, _check_axis_range, _check_shape,
-                               _parse_axes, push_axis)
+                               _parse_axes)
 from capjax.sweep.grid import Grid
 from capjax.sweep.mjx_setup import _mjx_setup
 
