@@ -375,3 +375,32 @@ def test_a_point_index_beyond_the_robots_points_is_an_error(chidori):
                                           r"chidori's push points: 0 to 1 for 0 'torso', 1 'pelvis'"):
         chidori._check_points((cj.Push(), cj.Push(point=2.0)))
     chidori._check_points(cj.Push(point=1.0))  # (in range: no error)
+
+
+def test_set_overrides_reach_the_second_push():
+    raw = sweep.read_spec(SPEC.format(first="", second="", axes="direction = {values = [0]}"))
+    s = sweep.load_spec(sweep.apply_overrides(raw, ["push.2.magnitude=70", "push.2.point=pelvis"]))
+    assert s.pushes[1]["magnitude"] == 70.0 and s.grid().push_layout == (False, True)
+
+
+def test_a_robot_spec_with_bad_push_points_is_named(tmp_path):
+    import shutil
+
+    from capjax.errors import RobotModelError
+    from capjax.robots import load_robot, push_point_names, resolve_robot
+    src = resolve_robot("chidori").parent
+    for text, needle in (('[push_points]\ntorso = "no_such_site"\n', r"push_points.torso"),
+                         ("[push_points]\n", r"\[push_points\] is empty"),
+                         ("[push_points]\ntorso = 3\n", r"push_points.torso = 3 must be a site")):
+        d = tmp_path / "bot"
+        shutil.rmtree(d, ignore_errors=True)
+        shutil.copytree(src, d)
+        spec = (d / "spec.toml").read_text()
+        start = spec.index("[push_points]")
+        end = spec.index("[sensors]")
+        (d / "spec.toml").write_text(spec[:start] + text + "\n" + spec[end:])
+        with pytest.raises(RobotModelError, match=needle):
+            load_robot(d)
+    # without the table: one point, "push", at sites.push
+    (d / "spec.toml").write_text(spec[:start] + spec[end:])
+    assert push_point_names(d) == ("push",)
