@@ -668,7 +668,7 @@ def cmd_render(args) -> int:
         render.check_video_output(args.out)
         if args.fps < 1:
             raise ConfigError(f"--fps {args.fps}: fps = {args.fps} must be >= 1")
-    from capjax.push import as_pushes
+    from capjax.params import as_pushes
     shown = "; ".join(f"{float(q.magnitude):.0f} N x {float(q.duration):g} s at "
                       f"{np.rad2deg(float(q.direction)):.0f} deg, onset {float(q.onset):.2f} s"
                       for q in as_pushes(push))

@@ -15,7 +15,7 @@ import numpy as np
 from capjax._check import check_numeric as _check_numeric, check_range as _check  # (one checker)
 from capjax._check import concrete as _concrete
 from capjax._struct import pytree_dataclass
-from capjax.errors import ConfigError
+from capjax.errors import ArgumentError, ConfigError
 
 
 @pytree_dataclass
@@ -223,7 +223,7 @@ class Push:
     and z = ``height``. None (the default): the robot's ``sites.push`` on its torso body,
     as before push points existed. Full-body plant only; the LIPM (a point mass) ignores
     ``point`` and ``height``.
-    Several pushes in one rollout: pass a tuple of Push (:func:`capjax.push.as_pushes`).
+    Several pushes in one rollout: pass a tuple of Push (:func:`as_pushes`).
     :attr:`impulse` = magnitude x duration x (1, 2/pi, 1 - ramp). The plants apply the
     exact mean force of the profile over each tick (:func:`capjax.push.push_force`).
     """
@@ -269,3 +269,35 @@ class Push:
         """N s: magnitude x duration x the profile's area factor."""
         from capjax.push import area_factor, profile_of
         return self.magnitude * self.duration * area_factor(*profile_of(self))
+
+
+def as_pushes(push, name: str = "push") -> tuple:
+    """``push`` as a tuple of :class:`capjax.Push` (one push: a 1-tuple). ArgumentError for
+    anything else or an empty tuple, naming ``name``."""
+    if isinstance(push, Push):
+        return (push,)
+    if isinstance(push, (tuple, list)) and push and all(isinstance(p, Push) for p in push):
+        return tuple(push)
+    raise ArgumentError(f"{name} must be a capjax.Push or a non-empty tuple of them (several "
+                        f"pushes in one rollout), got {type(push).__name__}"
+                        + (f" of {[type(p).__name__ for p in push]}"
+                           if isinstance(push, (tuple, list)) else ""))
+
+
+def first_push(push):
+    """The push the records count from: ``push`` itself, or a tuple's first."""
+    return push[0] if isinstance(push, (tuple, list)) else push
+
+
+def validate_pushes(push, name: str = "push"):
+    """``Push.validate`` of each push; a tuple's errors name the push (``push[1]: ...``)."""
+    pushes = as_pushes(push, name)
+    if len(pushes) == 1 and not isinstance(push, (tuple, list)):
+        push.validate()
+        return push
+    for i, p in enumerate(pushes):
+        try:
+            p.validate()
+        except ConfigError as e:
+            raise ConfigError(f"{name}[{i}] (push {i + 1} of {len(pushes)}): {e}") from None
+    return push

@@ -4,10 +4,11 @@ Profiles (``Push.shape``, a float code so that a sweep can batch it): 0 constant
 (``peak sin(pi u / duration)``), 2 trapezoid (linear rise over ``ramp x duration``, flat,
 linear fall over the same time). ``Push.magnitude`` is the peak force in every case.
 
-Several pushes per rollout: the plants take a ``Push`` or a tuple of them (:func:`as_pushes`;
-the number of pushes is the tuple's length, so it is part of the program's shape). Their
-forces add; the records counted "from the push" (``margin_after_push``, the per-step
-records) start at the FIRST push's onset (:func:`first_push`).
+Several pushes per rollout: the plants take a ``Push`` or a tuple of them
+(:func:`capjax.params.as_pushes`; the number of pushes is the tuple's length, so it is part
+of the program's shape). Their forces add (:func:`push_force`); the records counted "from
+the push" (``margin_after_push``, the per-step records) start at the FIRST push's onset
+(:func:`capjax.params.first_push`).
 """
 
 from __future__ import annotations
@@ -91,41 +92,6 @@ def profile_integral(push, t, dt):
     return jnp.where(c, const, jnp.where(live, shaped, 0.0))
 
 
-def as_pushes(push, name: str = "push") -> tuple:
-    """``push`` as a tuple of :class:`capjax.Push` (one push: a 1-tuple). ArgumentError for
-    anything else or an empty tuple, naming ``name``."""
-    from capjax.errors import ArgumentError
-    from capjax.params import Push
-    if isinstance(push, Push):
-        return (push,)
-    if isinstance(push, (tuple, list)) and push and all(isinstance(p, Push) for p in push):
-        return tuple(push)
-    raise ArgumentError(f"{name} must be a capjax.Push or a non-empty tuple of them (several "
-                        f"pushes in one rollout), got {type(push).__name__}"
-                        + (f" of {[type(p).__name__ for p in push]}"
-                           if isinstance(push, (tuple, list)) else ""))
-
-
-def first_push(push):
-    """The push the records count from: ``push`` itself, or a tuple's first."""
-    return push[0] if isinstance(push, (tuple, list)) else push
-
-
-def validate_pushes(push, name: str = "push"):
-    """``Push.validate`` of each push; a tuple's errors name the push (``push[1]: ...``)."""
-    from capjax.errors import ConfigError
-    pushes = as_pushes(push, name)
-    if len(pushes) == 1 and not isinstance(push, (tuple, list)):
-        push.validate()
-        return push
-    for i, p in enumerate(pushes):
-        try:
-            p.validate()
-        except ConfigError as e:
-            raise ConfigError(f"{name}[{i}] (push {i + 1} of {len(pushes)}): {e}") from None
-    return push
-
-
 def push_force(push, t, dt):
     """Mean horizontal force (N, (2,)) of ``push`` (a Push or a tuple of them: the sum)
     over the tick ``[t, t + dt)``.
@@ -134,10 +100,9 @@ def push_force(push, t, dt):
     profile and makes the force continuous in ``onset`` and ``duration``, so they can be
     differentiated.
     """
-    if isinstance(push, (tuple, list)):
-        pushes = as_pushes(push)
-        total = one_push_force(pushes[0], t, dt)
-        for p in pushes[1:]:
+    if isinstance(push, (tuple, list)):  # (checked by capjax.params.as_pushes upstream)
+        total = one_push_force(push[0], t, dt)
+        for p in push[1:]:
             total = total + one_push_force(p, t, dt)
         return total
     return one_push_force(push, t, dt)

@@ -8,7 +8,7 @@ body, whose :class:`MjxRecord` adds the :data:`MJX_RECORD_FIELDS` (both plants
 update them with the functions here: one per-step rule, :func:`per_step`).
 NaN times mean "did not happen". "The push onset" of the records counted from the push
 (``margin_after_push``, ``push_step``, the per-step records) is the first push's when a
-rollout has several (:func:`capjax.push.first_push`), whatever their order in time.
+rollout has several (:func:`capjax.params.first_push`), whatever their order in time.
 """
 
 from __future__ import annotations

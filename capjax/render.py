@@ -106,7 +106,7 @@ def trajectory(config, params, gait, push, announce: bool = False) -> dict:
         out["feet"] = out["sole_pos"][..., :2]
         out["force"] = out["push_force"]
     out["record"] = {k: np.asarray(getattr(rec, k)) for k in rec.__dataclass_fields__}
-    from capjax.push import first_push
+    from capjax.params import first_push
     # (m above the soles: the side view's arrow, at the first push's height)
     out["push_height"] = float(first_push(push).height)
     return out

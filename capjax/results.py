@@ -136,7 +136,7 @@ def _coords(grid):
 def _inputs(grid, size=None):
     """Each cell's push as run: push_magnitude, push_impulse, push_onset of the first push
     (the one the records count from), push2_magnitude, ... of the later ones."""
-    from capjax.push import as_pushes
+    from capjax.params import as_pushes
     cells = np.arange(grid.n_cells)
     params, push = grid.inputs(cells, size)
     out = {}

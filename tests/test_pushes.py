@@ -14,7 +14,8 @@ import capjax as cj
 from capjax import sweep
 from capjax.errors import ArgumentError, ConfigError
 from capjax.plants.lipm import LipmConfig, simulate, simulate_batch
-from capjax.push import as_pushes, push_force
+from capjax.params import as_pushes
+from capjax.push import push_force
 
 DT = 0.005
 

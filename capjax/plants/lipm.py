@@ -27,7 +27,8 @@ from capjax import controller as ctl, gait as gait_lib, lipm, momentum, params a
 from capjax._struct import pytree_dataclass
 from capjax.errors import ArgumentError, ConfigError, ConfigWarning
 from capjax.footguided import project_to_box, sole_box
-from capjax.push import as_pushes, first_push, push_force, validate_pushes
+from capjax.params import as_pushes, first_push, validate_pushes
+from capjax.push import push_force
 from capjax.records import Record, initial_record_fields, update_record_fields  # noqa: F401  (capjax.plants.lipm.Record)
 
 

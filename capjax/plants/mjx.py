@@ -80,7 +80,8 @@ from capjax._check import check_range
 from capjax._math import safe_norm
 from capjax._struct import pytree_dataclass
 from capjax.errors import ConfigError
-from capjax.push import as_pushes, first_push, one_push_force, push_force, validate_pushes
+from capjax.params import as_pushes, first_push, validate_pushes
+from capjax.push import one_push_force, push_force
 from capjax.records import (MjxRecord, initial_mjx_record_fields,
                             update_mjx_record_fields)
 from capjax.wholebody import estimation as est_lib, stabilizer as stab_lib, swing as swing_lib

@@ -13,7 +13,8 @@ import numpy as np
 from capjax.errors import ConfigError, ConfigWarning
 from capjax.params import ControllerParams, Push
 from capjax.paths import replace_path
-from capjax.push import PUSH_DOCS, PUSH_SHAPES, area_factor, validate_pushes
+from capjax.params import validate_pushes
+from capjax.push import PUSH_DOCS, PUSH_SHAPES, area_factor
 from capjax.sweep.axes import _CATEGORICAL, _SIZE_KEYS, STRATEGY_SETS, Axis, _base, push_axis
 
 if TYPE_CHECKING:

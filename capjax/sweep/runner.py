@@ -280,7 +280,7 @@ class Runner:
         cell); returns a handle for :meth:`fetch`. ``errors``: the chunk's (ModelError,
         SensorNoise) of the full-body plant (:meth:`Grid.errors`; None: none)."""
         import jax
-        from capjax.push import as_pushes, first_push
+        from capjax.params import as_pushes, first_push
         layout = tuple(q.point is not None for q in as_pushes(pushes, "pushes"))
         if layout != self.push_layout:
             raise ConfigError(f"these pushes (one per entry, whether it has a point: {layout}) "
