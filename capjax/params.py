@@ -15,7 +15,7 @@ import numpy as np
 from capjax._check import check_numeric as _check_numeric, check_range as _check  # (one checker)
 from capjax._check import concrete as _concrete
 from capjax._struct import pytree_dataclass
-from capjax.errors import ConfigError
+from capjax.errors import ArgumentError, ConfigError
 
 
 @pytree_dataclass
@@ -217,6 +217,13 @@ class Push:
     ``duration``, in (0, 0.5] (0.5: a triangle); ignored by the other shapes. None (the
     defaults) means constant and 0.25: no leaf, so a batch built without them still maps
     every leaf over axis 0.
+    point: where on the robot the push acts, an index (a float code like ``shape``) into the
+    robot's named push points (``[push_points]`` of its robot spec, in order; spec files
+    name them: ``point = "pelvis"``): the force acts on that site's body at the site's x, y
+    and z = ``height``. None (the default): the robot's ``sites.push`` on its torso body,
+    as before push points existed. Full-body plant only; the LIPM (a point mass) ignores
+    ``point`` and ``height``.
+    Several pushes in one rollout: pass a tuple of Push (:func:`as_pushes`).
     :attr:`impulse` = magnitude x duration x (1, 2/pi, 1 - ramp). The plants apply the
     exact mean force of the profile over each tick (:func:`capjax.push.push_force`).
     """
@@ -228,6 +235,7 @@ class Push:
     height: float = 1.0
     shape: float | None = None
     ramp: float | None = None
+    point: float | None = None
 
     def validate(self) -> "Push":
         _check("Push", "magnitude", self.magnitude, 0.0, 1e5)
@@ -246,6 +254,14 @@ class Push:
         if self.ramp is not None:
             _check("Push", "ramp", self.ramp, 0.0, 0.5, lo_open=True,
                    hint=" (trapezoid rise time / duration)")
+        if self.point is not None:
+            _check("Push", "point", self.point, 0.0, None,
+                   hint=" (an index into the robot's push points)")
+            v = _concrete(self.point)
+            if v is not None and not np.all(v == np.round(v)):
+                bad = v[v != np.round(v)].ravel()[0]
+                raise ConfigError(f"Push.point = {float(bad):g} must be a whole number (an "
+                                  f"index into the robot's push points)")
         return self
 
     @property
@@ -253,3 +269,35 @@ class Push:
         """N s: magnitude x duration x the profile's area factor."""
         from capjax.push import area_factor, profile_of
         return self.magnitude * self.duration * area_factor(*profile_of(self))
+
+
+def as_pushes(push, name: str = "push") -> tuple:
+    """``push`` as a tuple of :class:`capjax.Push` (one push: a 1-tuple). ArgumentError for
+    anything else or an empty tuple, naming ``name``."""
+    if isinstance(push, Push):
+        return (push,)
+    if isinstance(push, (tuple, list)) and push and all(isinstance(p, Push) for p in push):
+        return tuple(push)
+    raise ArgumentError(f"{name} must be a capjax.Push or a non-empty tuple of them (several "
+                        f"pushes in one rollout), got {type(push).__name__}"
+                        + (f" of {[type(p).__name__ for p in push]}"
+                           if isinstance(push, (tuple, list)) else ""))
+
+
+def first_push(push):
+    """The push the records count from: ``push`` itself, or a tuple's first."""
+    return push[0] if isinstance(push, (tuple, list)) else push
+
+
+def validate_pushes(push, name: str = "push"):
+    """``Push.validate`` of each push; a tuple's errors name the push (``push[1]: ...``)."""
+    pushes = as_pushes(push, name)
+    if len(pushes) == 1 and not isinstance(push, (tuple, list)):
+        push.validate()
+        return push
+    for i, p in enumerate(pushes):
+        try:
+            p.validate()
+        except ConfigError as e:
+            raise ConfigError(f"{name}[{i}] (push {i + 1} of {len(pushes)}): {e}") from None
+    return push

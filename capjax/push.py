@@ -3,6 +3,12 @@
 Profiles (``Push.shape``, a float code so that a sweep can batch it): 0 constant, 1 half-sine
 (``peak sin(pi u / duration)``), 2 trapezoid (linear rise over ``ramp x duration``, flat,
 linear fall over the same time). ``Push.magnitude`` is the peak force in every case.
+
+Several pushes per rollout: the plants take a ``Push`` or a tuple of them
+(:func:`capjax.params.as_pushes`; the number of pushes is the tuple's length, so it is part
+of the program's shape). Their forces add (:func:`push_force`); the records counted "from
+the push" (``margin_after_push``, the per-step records) start at the FIRST push's onset
+(:func:`capjax.params.first_push`).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ PUSH_SHAPES: dict[str, float] = {"constant": 0.0, "half_sine": 1.0, "trapezoid":
 PUSH_AXES: dict[str, str] = {
     "magnitude": "N", "impulse": "N s", "direction": "deg", "onset": "s", "phase": "1",
     "support": "", "step": "", "duration": "s", "height": "m", "shape": "", "ramp": "1",
+    "point": "",
 }
 #: Their descriptions (coordinate long names of results).
 PUSH_DOCS: dict[str, str] = {
@@ -28,6 +35,7 @@ PUSH_DOCS: dict[str, str] = {
     "support": "support foot during the push", "step": "occurrence of that support side",
     "duration": "push duration", "height": "push height above the soles",
     "shape": "push force profile", "ramp": "trapezoid rise time / push duration",
+    "point": "where the push acts (one of the robot's push points)",
 }
 
 
@@ -85,11 +93,22 @@ def profile_integral(push, t, dt):
 
 
 def push_force(push, t, dt):
-    """Mean horizontal force (N, (2,)) of ``push`` over the tick ``[t, t + dt)``.
+    """Mean horizontal force (N, (2,)) of ``push`` (a Push or a tuple of them: the sum)
+    over the tick ``[t, t + dt)``.
 
     Averaging over the tick (instead of sampling) keeps the impulse exact for every
     profile and makes the force continuous in ``onset`` and ``duration``, so they can be
     differentiated.
     """
+    if isinstance(push, (tuple, list)):  # (checked by capjax.params.as_pushes upstream)
+        total = one_push_force(push[0], t, dt)
+        for p in push[1:]:
+            total = total + one_push_force(p, t, dt)
+        return total
+    return one_push_force(push, t, dt)
+
+
+def one_push_force(push, t, dt):
+    """:func:`push_force` of one :class:`capjax.Push`."""
     mag = push.magnitude * profile_integral(push, t, dt) / dt
     return mag * jnp.stack([jnp.cos(push.direction), jnp.sin(push.direction)])
