@@ -12,6 +12,25 @@ controller's parameters):
   (``body_invweight0``, ``dof_invweight0``, ``body_subtreemass``: the constraint
   regularisation's scale) keep their nominal values, in MJX as in a C ``MjModel`` whose
   fields are edited directly; the tests compare against the latter.
+- The terrain: ``ModelError.step_height`` raises a flat block (a box geom that a plant
+  built with ``terrain=True`` carries, :func:`capjax.robots.with_step`) under the next
+  footstep after the push onset: at the first control tick at or after ``Push.onset`` at
+  which a foot swings (single support) with every contact sphere of its sole more than
+  ``step_height`` + :data:`STEP_CLEARANCE` above the floor, the block's top is put at
+  ``step_height`` under that step's *nominal* landing (the gait's planned footprint,
+  before the controller's modifications), covering the sole's rectangle there and
+  ``step_margin`` beyond it on every side but the stance foot's, where it ends half way
+  between the two soles' inner edges (so it never reaches under the stance foot); it
+  stays there for the rest of the rollout. A block that appears mid-swing is the only
+  static-looking step a gait stepping on the spot (the default) can meet: its foot lands
+  where it lifted off. Height 0 (default) never places it: the box stays
+  :data:`capjax.robots.STEP_AWAY_DEPTH` below the floor, out of reach of every geom, so the
+  physics is that of the robot without it. The block counts as ground: sole contacts with
+  it are support (forces, ZMP, touchdown), any other geom touching it is a fall. The
+  controller does not know it: it assumes flat ground at z = 0 and a constant COG height
+  (the LIPM), so the swing foot aims at z = 0, meets the block early and is held in
+  contact there (touchdown by contact); both soles' targets stay at z = 0, so a foot on
+  the block is pressed 'into' it by the servos' stiffness.
 - :class:`SensorNoise`: seeded white Gaussian noise, per control tick, on the estimated
   COM, COM velocity, each sole's normal force and the measured ZMP.
 
@@ -34,7 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from capjax._struct import pytree_dataclass
-from capjax._check import check_range as _check
+from capjax._check import check_range as _check, concrete
 
 
 @pytree_dataclass
@@ -63,6 +82,14 @@ class ModelError:
     #                                (as gravity tilted in the floor's frame, which is the
     #                                world frame of the simulation and of the controller:
     #                                its attitude readings are then relative to the slope)
+    step_height: float = 0.0       # m, the terrain step under the next footstep after the
+    #                                push onset (module docstring); 0: none. Needs a plant
+    #                                built with the step (MjxPlant(..., terrain=True))
+    step_margin: float = 0.1       # m, how far the step extends beyond the nominal
+    #                                landing's sole rectangle (but the stance foot's side)
+    step_known: float = 0.0        # 0 or 1: whether the controller is told the step (its
+    #                                foot targets then use the ground's height under each
+    #                                foot, and the swing lands on the step's top)
 
     def validate(self) -> None:
         """ConfigError naming the field, its value and the allowed range."""
@@ -81,6 +108,24 @@ class ModelError:
         _check("ModelError", "sole_scale", self.sole_scale, 0.2, 3.0)
         for k in ("floor_pitch", "floor_roll"):
             _check("ModelError", k, getattr(self, k), -0.3, 0.3, hint=" rad")
+        _check("ModelError", "step_height", self.step_height, 0.0, STEP_MAX_HEIGHT,
+               hint=" m (a step up under the next footstep; a step down is not modelled)")
+        _check("ModelError", "step_margin", self.step_margin, 0.0, 1.0, hint=" m")
+        _check("ModelError", "step_known", self.step_known, 0.0, 1.0,
+               hint=" (0: the controller assumes flat ground, 1: it is told the step)")
+        k = concrete(self.step_known)
+        if k is not None and np.any((k != 0.0) & (k != 1.0)):
+            from capjax.errors import ConfigError
+            raise ConfigError(f"ModelError.step_known = {float(np.ravel(k)[0]):g} must be 0 "
+                              f"or 1")
+
+
+#: m, the highest terrain step (the swing foot rises 5 cm by default: a higher step is
+#: only placed under a foot that clears it).
+STEP_MAX_HEIGHT = 0.2
+#: m, how far every contact sphere of the swing sole must be above the step's top when it
+#: is placed (no geom starts inside it).
+STEP_CLEARANCE = 0.003
 
 
 @pytree_dataclass
@@ -109,7 +154,8 @@ class SensorNoise:
 
 
 #: Field docs (units, meaning) for result coordinates and tables.
-MODEL_UNITS = {f.name: ("m" if f.name.startswith("torso_com") else
+MODEL_UNITS = {f.name: ("m" if f.name in ("step_height", "step_margin")
+                       or f.name.startswith("torso_com") else
                        "rad" if f.name.startswith("floor_") else "1")
                for f in dataclasses.fields(ModelError)}
 NOISE_UNITS = {"com": "m", "com_vel": "m/s", "force": "N", "zmp": "m", "seed": "1"}
@@ -124,6 +170,9 @@ class ModelIndex:
     robot_bodies: np.ndarray      # (nbody,) bool: bodies of the robot's tree
     sole_geoms: np.ndarray        # (k,) int, the sole contact geoms (both feet)
     sole_centre: np.ndarray       # (k, 3) m, their sole site's position in their body frame
+    step_geom: int = -1           # the terrain step's box geom (-1: the model has none)
+    sole_rect: tuple = (0.0, 0.0, 0.0, 0.0)  # m, the sole's front, rear, inner, outer
+    #                                           extents from its site (the step's footprint)
 
     @classmethod
     def from_robot(cls, robot) -> "ModelIndex":
@@ -138,10 +187,13 @@ class ModelIndex:
                     raise ValueError(f"sole geom {g} is not on its sole site's body")
                 geoms.append(int(g))
                 centre.append(np.array(m.site_pos[site]))
+        so = robot.sole
         return cls(torso_body=torso, root_body=root,
                    robot_bodies=np.asarray(m.body_rootid) == root,
                    sole_geoms=np.asarray(geoms, np.int32),
-                   sole_centre=np.asarray(centre, np.float64))
+                   sole_centre=np.asarray(centre, np.float64),
+                   step_geom=int(getattr(robot, "step_geom_id", -1)),
+                   sole_rect=tuple(float(x) for x in (so.front, so.rear, so.inner, so.outer)))
 
     # (hashable by identity: a closed-over constant, never a traced argument)
     __hash__ = object.__hash__
@@ -171,6 +223,96 @@ def apply_model(mx, err: ModelError, ix: ModelIndex):
                       body_ipos=ipos, geom_friction=fr, actuator_gainprm=gain,
                       actuator_biasprm=bias, dof_damping=mx.dof_damping * f(err.damping_scale),
                       dof_armature=mx.dof_armature * f(err.armature_scale), geom_pos=geom_pos)
+
+
+# ---- the terrain step ----------------------------------------------------------------
+
+
+@pytree_dataclass
+class StepState:
+    """The terrain step of one rollout (the loop's carry): placed (bool), pos (3,) m and
+    half size (3,) m of its box (world; out of the way until placed)."""
+
+    placed: jax.Array
+    pos: jax.Array
+    size: jax.Array
+
+
+def step_away(dtype=jnp.float32) -> StepState:
+    """The step not placed: the box's top :data:`capjax.robots.STEP_AWAY_DEPTH` below the
+    floor (the model's own placement, :func:`capjax.robots.with_step`)."""
+    from capjax.robots import STEP_AWAY_DEPTH, STEP_HALF_THICKNESS as hz
+    return StepState(placed=jnp.asarray(False),
+                     pos=jnp.asarray([0.0, 0.0, -STEP_AWAY_DEPTH - hz], dtype),
+                     size=jnp.asarray([0.1, 0.1, hz], dtype))
+
+
+def step_box(height, margin, land_xy, stance_xy, side, ix: ModelIndex):
+    """(pos (3,), half size (3,)) m of the step's box: top at ``height``, covering the sole
+    rectangle at the landing ``land_xy`` (2,) (the sole site's xy) of foot ``side`` (0
+    left, 1 right) and ``margin`` beyond it, except towards the stance foot (sole site at
+    ``stance_xy``), where it ends half way between the two soles' inner edges."""
+    from capjax.robots import STEP_HALF_THICKNESS as hz
+    front, rear, inner, outer = ix.sole_rect
+    out = jnp.where(side == 0, 1.0, -1.0)        # the landing foot's outward y direction
+    x_lo, x_hi = land_xy[0] - rear - margin, land_xy[0] + front + margin
+    u_land, u_st = out * land_xy[1], out * stance_xy[1]  # lateral, outward positive
+    u_hi = u_land + outer + margin
+    u_mid = 0.5 * ((u_land - inner) + (u_st + inner))
+    u_lo = jnp.minimum(jnp.maximum(u_land - inner - margin, u_mid), u_hi - 1e-3)
+    pos = jnp.stack([0.5 * (x_lo + x_hi), out * 0.5 * (u_lo + u_hi), height - hz])
+    size = jnp.stack([0.5 * (x_hi - x_lo), 0.5 * (u_hi - u_lo), jnp.full_like(height, hz)])
+    return pos, size
+
+
+def update_step(state: StepState, err: ModelError, ix: ModelIndex, time, onset, swinging,
+                side, sole_clearance, land_xy, stance_xy) -> StepState:
+    """Place the step (module docstring) at the first tick (s ``time``) at or after the
+    push ``onset`` at which foot ``side`` swings (``swinging``: single support, walking)
+    with every contact sphere of its sole more than ``step_height`` + STEP_CLEARANCE
+    above the floor (``sole_clearance``: their least distance to the floor plane, m), under
+    that step's nominal landing ``land_xy``; once placed it stays."""
+    h = jnp.asarray(err.step_height, state.pos.dtype)
+    now = ((~state.placed) & (h > 0.0) & (time >= onset) & swinging
+           & (sole_clearance > h + STEP_CLEARANCE))
+    pos, size = step_box(h, jnp.asarray(err.step_margin, h.dtype), land_xy, stance_xy, side, ix)
+    return StepState(placed=state.placed | now, pos=jnp.where(now, pos, state.pos),
+                     size=jnp.where(now, size, state.size))
+
+
+def ground_height(state: StepState, xy, known):
+    """The ground's height (m) under the point ``xy`` (2,) as the controller knows it: the
+    step's top inside its footprint once placed, if ``known`` (1), else 0 (flat ground)."""
+    lo, hi = state.pos[:2] - state.size[:2], state.pos[:2] + state.size[:2]
+    inside = state.placed & jnp.all(xy >= lo) & jnp.all(xy <= hi)
+    return jnp.where(inside & (known > 0.5), state.pos[2] + state.size[2], 0.0)
+
+
+def place_step(mx, state: StepState, ix: ModelIndex):
+    """``mx`` with the step's box where ``state`` says (position, size and the bounds that
+    a broad phase reads); traceable."""
+    g = ix.step_geom
+    size = state.size.astype(mx.geom_size.dtype)
+    return mx.replace(geom_pos=mx.geom_pos.at[g].set(state.pos.astype(mx.geom_pos.dtype)),
+                      geom_size=mx.geom_size.at[g].set(size),
+                      geom_rbound=mx.geom_rbound.at[g].set(jnp.linalg.norm(size)),
+                      geom_aabb=mx.geom_aabb.at[g, 3:].set(size))
+
+
+def place_step_host(m, ix: ModelIndex, pos, size) -> None:
+    """The same on a C ``mujoco.MjModel`` in place (host; for tests and replays)."""
+    g = ix.step_geom
+    m.geom_pos[g] = np.asarray(pos, float)
+    m.geom_size[g] = np.asarray(size, float)
+    m.geom_rbound[g] = float(np.linalg.norm(size))
+    m.geom_aabb[g] = np.concatenate([np.zeros(3), np.asarray(size, float)])
+    # (C MuJoCo's broad phase reads the body's bounding volume, in the body frame, which
+    # the compiler made from the geom's placement: the step's body holds this one geom)
+    b = int(m.geom_bodyid[g])
+    if int(m.body_bvhnum[b]) != 1:
+        raise ValueError(f"the step's body has {int(m.body_bvhnum[b])} bounding volumes, not 1")
+    m.bvh_aabb[int(m.body_bvhadr[b])] = np.concatenate([np.asarray(pos, float),
+                                                        np.asarray(size, float)])
 
 
 def floor_quat(pitch, roll):

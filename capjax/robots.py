@@ -265,6 +265,8 @@ class Robot:
     model_com_height: float    # m, COM height at qpos0
     model_am_inertia: tuple    # kg m^2, whole-body rotational inertia about the COM at qpos0:
                                # (pitch, roll) = (I_yy, I_xx), the ControllerParams.am_inertia order
+    # --- terrain ---
+    step_geom_id: int = -1     # the terrain step's box geom (:func:`with_step`); -1: none
 
     # convenience ---------------------------------------------------------------------
     def joint_index(self, name: str) -> int:
@@ -300,6 +302,52 @@ class Robot:
     def mjx_model(self) -> Any:
         """``mjx.put_model(self.mj_model)``; see :func:`mjx_model`."""
         return mjx_model(self)
+
+
+#: Name of the terrain step's static body and box geom (:func:`with_step`).
+STEP_BODY = "capjax_terrain_step"
+#: m, half-thickness of the step's box (its top is the step's height; the rest is below
+#: the floor plane, with which a world geom does not collide).
+STEP_HALF_THICKNESS = 0.1
+#: m, depth of the box's top below the floor while the step is out of the way.
+STEP_AWAY_DEPTH = 1.0
+
+
+def with_step(robot: Robot) -> Robot:
+    """``robot`` with a terrain step in its model: a box geom on a static body appended
+    after every other body (so every body, geom and contact index of the robot is
+    unchanged), colliding with what the floor collides with (its contype, conaffinity,
+    condim, friction and solver parameters), massless, and out of the way (top
+    :data:`STEP_AWAY_DEPTH` below the floor). :mod:`capjax.perturb` places it per rollout
+    (``ModelError.step_height``) through ``geom_pos`` / ``geom_size``; nothing else of the
+    model differs. A world geom never collides with another world geom, so the box and
+    the floor plane do not touch."""
+    if robot.step_geom_id >= 0:
+        return robot
+    m0 = robot.mj_model
+    fl = robot.floor_geom_id
+    sp = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    body = sp.worldbody.add_body(name=STEP_BODY)
+    hz = STEP_HALF_THICKNESS
+    body.add_geom(name=STEP_BODY, type=mujoco.mjtGeom.mjGEOM_BOX,
+                  size=[0.1, 0.1, hz], pos=[0.0, 0.0, -STEP_AWAY_DEPTH - hz],
+                  contype=int(m0.geom_contype[fl]), conaffinity=int(m0.geom_conaffinity[fl]),
+                  condim=int(m0.geom_condim[fl]), friction=np.array(m0.geom_friction[fl]),
+                  solref=np.array(m0.geom_solref[fl]), solimp=np.array(m0.geom_solimp[fl]),
+                  margin=float(m0.geom_margin[fl]), gap=float(m0.geom_gap[fl]),
+                  priority=int(m0.geom_priority[fl]), mass=0.0, rgba=[0.6, 0.5, 0.4, 1.0])
+    try:
+        m = sp.compile()
+    except ValueError as e:
+        raise RobotModelError(f"{robot.mjcf_path}: the terrain step could not be added: "
+                              f"{e}") from e
+    robot.solver.apply(m)
+    g = m.ngeom - 1
+    if (m.nbody != m0.nbody + 1 or m.ngeom != m0.ngeom + 1 or m.nq != m0.nq
+            or int(m.geom_bodyid[g]) != m.nbody - 1):
+        raise RobotModelError(f"{robot.mjcf_path}: adding the terrain step moved the "
+                              f"robot's bodies or geoms")
+    return dataclasses.replace(robot, mj_model=m, step_geom_id=int(g))
 
 
 def mjx_model(robot: Robot) -> Any:

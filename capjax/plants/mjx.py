@@ -378,6 +378,7 @@ class LoopState:
     contact_prev: jax.Array
     t_contact_change: jax.Array
     sense: perturb.SenseState  # delay lines of the estimate and the servo targets
+    step: object = None        # perturb.StepState: the terrain step (None: no terrain)
 
 
 def _batched_as(ref, tree):
@@ -452,7 +453,8 @@ class MjxPlant:
     ``mx`` either way.
     """
 
-    def __init__(self, robot_name: str = "chidori", solver=None, physics: str = "jax"):
+    def __init__(self, robot_name: str = "chidori", solver=None, physics: str = "jax",
+                 terrain: bool = False):
         import mujoco
         from capjax._mjx import mjx
 
@@ -460,6 +462,15 @@ class MjxPlant:
 
         self.physics = physics_lib.check(physics, "MjxPlant.physics")
         self.robot = robots.load_robot(robot_name) if solver is None else robots.load_robot(robot_name, solver=solver)
+        #: whether the model carries the terrain step (ModelError.step_height; it costs
+        #: the step's contact slots in every physics step, so it is only there when asked)
+        self.terrain = bool(terrain)
+        if self.terrain:
+            if self.physics != "jax":
+                raise ConfigError(f"a terrain step (ModelError.step_height) needs physics = "
+                                  f"'jax', not {self.physics!r}: MuJoCo Warp's model is not "
+                                  f"batched here")
+            self.robot = robots.with_step(self.robot)
         r = self.robot
         self.mx = mjx.put_model(r.mj_model)  # (JAX: estimation and IK; physics_step steps)
         self.model_index = perturb.ModelIndex.from_robot(r)
@@ -509,6 +520,15 @@ class MjxPlant:
             if model is not None and self.physics != "jax":
                 raise ConfigError(f"model errors (ModelError) need physics = 'jax', not "
                                   f"{self.physics!r}: MuJoCo Warp's model is not batched here")
+            if model is not None and not self.terrain:
+                h = _concrete(model.step_height)
+                if h is not None and np.any(h != 0.0):
+                    raise ConfigError(
+                        f"ModelError.step_height = {float(np.ravel(h)[np.argmax(np.ravel(h) != 0)]):g} m "
+                        f"needs the terrain step in the model: MjxPlant(..., terrain=True) (a "
+                        f"sweep builds it when its spec sets model.step_height)")
+            if model is None and self.terrain:
+                model = perturb.ModelError()  # (the step out of the way)
             c = RolloutConsts(
                 params=params, gait=gait, push=push, model=model, noise=noise, mx=self.mx,
                 # (the simulated robot; the estimator and the IK keep the nominal ``mx``)
@@ -552,6 +572,12 @@ class _PlantArrays(NamedTuple):
     ctrl_fall: jax.Array
     sole0: jax.Array
     eye3: jax.Array
+
+
+def _concrete(x):
+    """``x`` as a NumPy array, or None while it is traced."""
+    from capjax._check import concrete
+    return concrete(x)
 
 
 class RolloutConsts(NamedTuple):
@@ -598,16 +624,17 @@ def tick(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, rec: MjxRecord)
     Returns ``((ls, gs, rec) of the next tick, trajectory row or None)``."""
     time = ls.d.time
     sensed = estimate(config, c, ls)
+    step = None if ls.step is None else terrain_step(c, ls, gs, sensed.sim, time)
     planned = plan(config, c, ls, gs, sensed.est)
     gs, cmd = planned.gait, planned.cmd  # (gs: its feet where the robot measures them)
     com = com_reference(config, c, ls, gs, cmd, sensed.est, time)
-    feet = foot_references(config, c, ls, gs, cmd, sensed.est)
+    feet = foot_references(config, c, ls, gs, cmd, sensed.est, step)
     stab = stabilise(config, c, ls, gs, cmd, sensed.est, feet.sole_pos)
     mom = momentum_reference(config, c, ls, cmd, sensed.l_meas, time)
     q_new, ik_info = solve_ik(config, c, ls, com.com, stab.sole_pos, stab.sole_rot, mom)
     fall = fall_motion(config, c, ls, gs, planned.next, q_new, time)
     wrench = push_wrench(c, ls.d, sensed.est, time)
-    phys = step_physics(config, c, ls.d, fall.ctrl, wrench.xfrc, sensed.sense)
+    phys = step_physics(config, c, ls.d, fall.ctrl, wrench.xfrc, sensed.sense, step)
     rec1, rs = record(config, c, ls, gs, planned.next, rec, cmd, sensed, mom, phys, time)
     live = rs.live
     ls1 = LoopState(d=phys.next, q_ik=q_new, swing=feet.swing, torso_rate_f=planned.torso_rate_f,
@@ -621,13 +648,15 @@ def tick(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, rec: MjxRecord)
                     tau_cmd_f=mom.tau_cmd_f, am_sums=rs.am_sums, sw_lifted=rs.sw_lifted,
                     td_done=rs.td_done, lift_done=rs.lift_done,
                     contact_prev=sensed.sim.contact, t_contact_change=rs.t_contact_change,
-                    sense=phys.sense)
+                    sense=phys.sense, step=step)
     # (the controller's state stops with the records; the physics goes on)
     gs_next = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), planned.next, gs)
     out = None
     if config.record_trajectory:
         out = _trajectory_row(time, sensed, gs, cmd, com, feet, stab, mom, ik_info, fall,
                               wrench, phys, rs)
+        if step is not None:
+            out.update(step_placed=step.placed, step_pos=step.pos, step_size=step.size)
     return (ls1, gs_next, rec1), out
 
 
@@ -751,17 +780,24 @@ class FootReference(NamedTuple):
 
 @_stage("foot_references")
 def foot_references(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd,
-                    e) -> FootReference:
+                    e, step=None) -> FootReference:
     """The soles' targets (world, m): the swing foot (Sec. III-F) on a re-targeting
     minimum-jerk path with the Eq. 42 correction in single support, both held in double
-    support, the late foot descending."""
+    support, the late foot descending. The ground is z = 0 (the LIPM's flat floor), or,
+    with a terrain ``step`` (perturb.StepState) that the controller is told
+    (``ModelError.step_known``), the step's top under a foot inside its footprint."""
     dt = c.dt
     sup = gs.support
     swing_side = 1 - sup
     in_ss = (~gs.landed) & (~gs.fall_mode)
+    if step is None:
+        ground = lambda xy: 0.0  # noqa: E731
+    else:
+        ground = lambda xy: perturb.ground_height(step, xy, c.model.step_known)  # noqa: E731
     sw = swing_lib.swing_step(ls.swing, cmd.target, gs.t, cmd.t_land,
                               config.swing_height, dt, config.land_speed,
-                              config.swing_xy_lead, config.swing_max_speed)
+                              config.swing_xy_lead, config.swing_max_speed,
+                              land_z=ground(cmd.target))
     rel_act = e.sole_pos[swing_side] - e.sole_pos[sup]
     rel_ref = sw.pos - e.sole_pos[sup]
     corr = swing_lib.swing_correction(ls.swing.correction, rel_act, rel_ref,
@@ -771,23 +807,31 @@ def foot_references(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd,
     # In double support the reference waits on the foot that lifts off next (the current
     # support foot); in fall mode on the swing foot.
     rest_side = jnp.where(gs.landed, sup, swing_side)
-    sw_rest = swing_lib.SwingState(pos=e.sole_pos[rest_side].at[2].set(0.0),
+    sw_rest = swing_lib.SwingState(pos=e.sole_pos[rest_side].at[2].set(
+                                       ground(e.sole_pos[rest_side, :2])),
                                    vel=jnp.zeros(3), acc=jnp.zeros(3),
                                    correction=jnp.zeros(3))
     sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
     swing_target = sw.pos - corr
-    sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
+    sole_targets = jnp.stack([e.sole_pos[0].at[2].set(ground(e.sole_pos[0, :2])),
+                              e.sole_pos[1].at[2].set(ground(e.sole_pos[1, :2]))])
     # In double support both feet are held where they were when it began (the landed foot
     # where its swing reference ended): a foot carrying little load would drift with the
     # body if targeted at its own measured position (a heavy robot slid its landed foot by
     # 10 cm that way).
     ss_targets = sole_targets.at[swing_side].set(swing_target)
-    land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
+    if step is None:
+        land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
+        z_floor = 0.0
+    else:
+        z_ss = jnp.stack([ground(ss_targets[0, :2]), ground(ss_targets[1, :2])])
+        land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(z_ss), ls.land_pos)
+        z_floor = ground(land_pos[swing_side, :2])
     # A landed foot that has not found the floor yet (late touchdown) keeps descending at
     # the landing speed, at most 2 cm below the floor plane.
     sink = gs.landed & ~gs.fall_mode & ~e.contact[swing_side]
     z_land = land_pos[swing_side, 2]
-    z_sunk = jnp.maximum(z_land - config.land_speed * dt, -swing_lib.Z_FLOOR_DEPTH)
+    z_sunk = jnp.maximum(z_land - config.land_speed * dt, z_floor - swing_lib.Z_FLOOR_DEPTH)
     land_pos = land_pos.at[swing_side, 2].set(jnp.where(sink, z_sunk, z_land))
     sole_targets = jnp.where(in_ss, ss_targets,
                              jnp.where(gs.fall_mode, sole_targets, land_pos))
@@ -962,18 +1006,35 @@ class Stepped(NamedTuple):
     sense: perturb.SenseState
 
 
+@_stage("terrain")
+def terrain_step(c: RolloutConsts, ls: LoopState, gs, e, time) -> perturb.StepState:
+    """The terrain step (:mod:`capjax.perturb`): placed under the nominal landing of the
+    first step after the push onset whose swing sole clears it, then kept. ``e``: the
+    simulated robot's estimate (the truth, not the controller's)."""
+    sup = gs.support
+    dist = ls.d._impl.contact.dist  # noqa: SLF001  (sphere-floor: each sphere's height)
+    clear = jnp.stack([jnp.min(dist[jnp.asarray(c.layout.left, jnp.int32)]),
+                       jnp.min(dist[jnp.asarray(c.layout.right, jnp.int32)])])[1 - sup]
+    swinging = ~gs.landed & ~gs.fall_mode
+    return perturb.update_step(ls.step, c.model, c.model_index, time, c.push.onset, swinging,
+                               1 - sup, clear, gs.queue[0], e.sole_pos[sup, :2])
+
+
 @_stage("step_physics")
-def step_physics(config: MjxConfig, c: RolloutConsts, d, ctrl, xfrc, sense) -> Stepped:
+def step_physics(config: MjxConfig, c: RolloutConsts, d, ctrl, xfrc, sense,
+                 step=None) -> Stepped:
     """The servo targets (through the actuation delay) and the push applied, then
-    ``decimation`` physics steps of the simulated robot."""
+    ``decimation`` physics steps of the simulated robot (with the terrain ``step``, a
+    perturb.StepState, where there is one)."""
     from capjax._mjx import mjx
+    mx_sim = c.mx_sim if step is None else perturb.place_step(c.mx_sim, step, c.model_index)
     ctrl_act, sense = perturb.delay_ctrl(ctrl, sense)
     d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype),
                   xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
     def phys(dd, _):
         # (the robot's model errors enter JAX's step; Warp's model is fixed)
-        return (c.physics_step(dd) if c.model is None else mjx.step(c.mx_sim, dd)), None
+        return (c.physics_step(dd) if c.model is None else mjx.step(mx_sim, dd)), None
 
     d1, _ = jax.lax.scan(phys, d, None, length=config.decimation)
     finite = jnp.all(jnp.isfinite(d1.qpos)) & jnp.all(jnp.isfinite(d1.qvel))
@@ -1121,7 +1182,8 @@ def initial_carry(config: MjxConfig, c: RolloutConsts, d0, com_xy0):
                     contact_prev=jnp.ones(2, bool), t_contact_change=zero,
                     sense=perturb.init_sense(est_lib.estimate(c.mx, d0, c.est, c.layout, c.omega),
                                              d0.ctrl, config.sensing_delay,
-                                             config.actuation_delay))
+                                             config.actuation_delay),
+                    step=perturb.step_away(dtype) if c.model_index.step_geom >= 0 else None)
     return ls0, gs0, rec0
 
 

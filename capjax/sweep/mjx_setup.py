@@ -18,7 +18,8 @@ class MjxSweepConfig:
 
     robot: robot name. mjx: the :class:`capjax.plants.mjx.MjxConfig`. timestep: the
     robot's physics step (s). ``dt`` is the control period (timestep x decimation), the
-    tick of the records; rollouts run in float32.
+    tick of the records; rollouts run in float32. terrain: the model carries the terrain
+    step (``model.step_height``; set by the spec when it asks for one).
     """
 
     robot: str
@@ -26,6 +27,7 @@ class MjxSweepConfig:
     timestep: float
     solver: Any = None  # capjax.robots.SolverSettings; None: the robot's defaults
     physics: str = "jax"  # capjax.physics.BACKENDS: MJX's JAX or Warp implementation
+    terrain: bool = False  # the terrain step in the model (capjax.robots.with_step)
 
     def __post_init__(self):
         from capjax import physics as physics_lib
@@ -78,15 +80,16 @@ def _robot_model(name: str):
     return _ROBOTS[name]
 
 
-def mjx_plant(name: str, solver=None, physics: str = "jax"):
+def mjx_plant(name: str, solver=None, physics: str = "jax", terrain: bool = False):
     """The (cached) :class:`capjax.plants.mjx.MjxPlant` of robot ``name`` (float32), with
     ``solver`` settings (default: :class:`capjax.robots.SolverSettings`) and ``physics``
     backend (``simulation.physics``: :mod:`capjax.physics`; an error naming the field
-    where it cannot run here)."""
+    where it cannot run here); ``terrain``: with the terrain step in its model."""
     from capjax import physics as physics_lib
     physics_lib.check(physics, "simulation.physics")
     key = name if solver is None else (name, solver)
     key = key if physics == "jax" else (key, physics)
+    key = (key, "terrain") if terrain else key
     if key not in _MJX_PLANTS:
         import contextlib
         import io
@@ -100,7 +103,7 @@ def mjx_plant(name: str, solver=None, physics: str = "jax"):
             with contextlib.redirect_stdout(io.StringIO()):
                 import capjax._mjx  # noqa: F401
         with jax.enable_x64(False):
-            _MJX_PLANTS[key] = MjxPlant(name, solver=solver, physics=physics)
+            _MJX_PLANTS[key] = MjxPlant(name, solver=solver, physics=physics, terrain=terrain)
     return _MJX_PLANTS[key]
 
 

@@ -129,7 +129,8 @@ def _batch_fn(config, errors: bool = False):
     import jax
     if not isinstance(config, MjxSweepConfig):
         return lambda p, g, q: _rollouts(p, g, q, config)
-    roll = mjx_plant(config.robot, config.solver, config.physics).rollout_fn(config.mjx)
+    roll = mjx_plant(config.robot, config.solver, config.physics,
+                     config.terrain).rollout_fn(config.mjx)
     if not errors:  # (the loop without them: about 12 % faster on a CPU than identity errors)
         def fn(p, g, q):
             axes = jax.tree_util.tree_map(lambda _: 0, p)

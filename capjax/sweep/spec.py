@@ -451,6 +451,12 @@ def _build_spec(raw: dict) -> SweepSpec:
         raise ConfigError(f"{', '.join(errs)}: the robot's model and sensing errors "
                           f"(capjax.perturb) need plant = 'mjx' (the full-body robot); the "
                           f"LIPM plant has no multibody model or sensors")
+    # A terrain step is a box in the model (its contact slots cost every physics step),
+    # so the plant carries it only for specs that ask for one.
+    if plant == "mjx" and (float(model.step_height) != 0.0 or any(
+            a.name == "model.step_height"
+            for a in (*axes, *(boundary.axes if boundary else ())))):
+        config = dataclasses.replace(config, terrain=True)
     spec = SweepSpec(name=name, description=str(raw.get("description", "")), robot=robot,
                      plant=plant, seed=seed, config=config, gait=gait, params=params,
                      push=push, axes=axes, boundary=boundary, raw=raw, model=model,

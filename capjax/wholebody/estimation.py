@@ -19,11 +19,18 @@ from capjax._struct import pytree_dataclass
 
 @dataclasses.dataclass(frozen=True)
 class ContactLayout:
-    """Static contact-slot indices: which MJX contact rows are soles or fall geoms."""
+    """Static contact-slot indices: which MJX contact rows are soles or fall geoms.
+
+    left, right: each sole's slots with the floor; fall: the fall geoms' slots with the
+    floor and the terrain step. With a terrain step (:func:`capjax.robots.with_step`),
+    left_step / right_step: each sole's slots with the step, in the order of ``left`` /
+    ``right`` (the same contact geom at the same position); empty without one."""
 
     left: tuple[int, ...]
     right: tuple[int, ...]
     fall: tuple[int, ...]
+    left_step: tuple[int, ...] = ()
+    right_step: tuple[int, ...] = ()
 
 
 def contact_layout(robot, mx, data=None) -> ContactLayout:
@@ -43,11 +50,31 @@ def contact_layout(robot, mx, data=None) -> ContactLayout:
         mujoco.mj_forward(m, d)
         dx = jax.jit(mjx.collision)(mx, mjx.put_data(m, d))
     geoms = np.asarray(dx._impl.contact.geom)  # (ncon, 2)  # noqa: SLF001
-    other = np.where(geoms[:, 0] == robot.floor_geom_id, geoms[:, 1], geoms[:, 0])
-    left = tuple(int(i) for i in np.nonzero(np.isin(other, robot.sole_geom_ids[0]))[0])
-    right = tuple(int(i) for i in np.nonzero(np.isin(other, robot.sole_geom_ids[1]))[0])
-    fall = tuple(int(i) for i in np.nonzero(np.isin(other, robot.fall_geom_ids))[0])
-    return ContactLayout(left, right, fall)
+    step = int(getattr(robot, "step_geom_id", -1))
+    ground = [robot.floor_geom_id] + ([step] if step >= 0 else [])
+    other = np.where(np.isin(geoms[:, 0], ground), geoms[:, 1], geoms[:, 0])
+    on_step = np.any(geoms == step, axis=1) if step >= 0 else np.zeros(len(geoms), bool)
+
+    def slots(ids, mask):
+        return tuple(int(i) for i in np.nonzero(np.isin(other, ids) & mask)[0])
+
+    left = slots(robot.sole_geom_ids[0], ~on_step)
+    right = slots(robot.sole_geom_ids[1], ~on_step)
+    fall = slots(robot.fall_geom_ids, np.ones(len(geoms), bool))
+    if step < 0:
+        return ContactLayout(left, right, fall)
+
+    def twin(idx):  # each floor slot's step slot of the same sole geom
+        out = []
+        for i in idx:
+            j = [k for k in np.nonzero(on_step & (other == other[i]))[0]]
+            if len(j) != 1:
+                raise ValueError(f"sole geom {other[i]} has {len(j)} contact slots with the "
+                                 f"terrain step (one expected: a sphere)")
+            out.append(int(j[0]))
+        return tuple(out)
+
+    return ContactLayout(left, right, fall, twin(left), twin(right))
 
 
 @pytree_dataclass
@@ -117,8 +144,9 @@ def estimate(mx, d, consts, layout: ContactLayout, omega_):
     sole_rot = d.site_xmat[sites]
     fn = _normal_forces(mx, d)
     pos = d._impl.contact.pos  # noqa: SLF001
-    lidx = jnp.asarray(layout.left, jnp.int32)
-    ridx = jnp.asarray(layout.right, jnp.int32)
+    # (a sole's slots with the terrain step count as support alike)
+    lidx = jnp.asarray(layout.left + layout.left_step, jnp.int32)
+    ridx = jnp.asarray(layout.right + layout.right_step, jnp.int32)
     fl = jnp.maximum(fn[lidx], 0.0)
     fr = jnp.maximum(fn[ridx], 0.0)
     sole_force = jnp.stack([jnp.sum(fl), jnp.sum(fr)])
@@ -139,6 +167,13 @@ def estimate(mx, d, consts, layout: ContactLayout, omega_):
     n = max(len(layout.left), len(layout.right))
     pad = lambda idx: list(idx) + [idx[-1]] * (n - len(idx))  # noqa: E731
     pts = pos[jnp.asarray([pad(layout.left), pad(layout.right)], jnp.int32), :2]
+    if layout.left_step:
+        # (per contact sphere, the point of whichever ground it is nearer: the floor's or
+        # the step's; the other slot's point lies half way to a surface it does not touch)
+        fi = jnp.asarray([pad(layout.left), pad(layout.right)], jnp.int32)
+        si = jnp.asarray([pad(layout.left_step), pad(layout.right_step)], jnp.int32)
+        dist = d._impl.contact.dist  # noqa: SLF001
+        pts = jnp.where((dist[si] < dist[fi])[..., None], pos[si, :2], pts)
     return Estimate(com=com, com_vel=com_vel, cp=cp, sole_pos=sole_pos, sole_rot=sole_rot,
                     sole_force=sole_force, contact=contact, zmp=zmp, fall_contact=fall_contact,
                     root_tilt=tilt_from_rot(root_rot), root_rate=root_rate,

@@ -75,13 +75,15 @@ class SwingState:
 
 
 def swing_step(state, target_xy, t, t_land, swing_height, dt, land_speed=0.0, xy_lead=0.0,
-               max_speed=jnp.inf):
+               max_speed=jnp.inf, land_z=0.0):
     """Advance the swing reference one tick. ``t``: step-local time (s); the swing runs from
     the start of the step (``t = 0``) to touchdown ``t_land``; apex at the midpoint.
 
     land_speed: m/s downwards at touchdown (0: the plain minimum-jerk). xy_lead: s before
     touchdown at which the horizontal motion ends. max_speed: bound on the horizontal
-    speed (m/s). Defaults give the plain minimum-jerk swing.
+    speed (m/s). land_z: the ground's height at the landing (m; a known terrain step):
+    the apex is ``swing_height`` above it and the foot descends to it. Defaults give the
+    plain minimum-jerk swing onto z = 0.
     """
     remaining = t_land - t
     # Horizontal: to the target by t_land - xy_lead; a target further than max_speed can
@@ -93,7 +95,7 @@ def swing_step(state, target_xy, t, t_land, swing_height, dt, land_speed=0.0, xy
                                    t_xy, dt)
     t_mid = 0.5 * t_land
     rising = t < t_mid
-    z_target = jnp.where(rising, swing_height, 0.0)
+    z_target = jnp.where(rising, swing_height + land_z, land_z)
     # (a shortened step moves the apex time towards now: a rise squeezed into a few ticks
     # ends with ~100 m/s^2 of downward acceleration, which the descent's quintic inherits
     # and dives through the floor with (a step shortened mid-swing drove the reference
@@ -107,9 +109,9 @@ def swing_step(state, target_xy, t, t_land, swing_height, dt, land_speed=0.0, xy
     # until the foot finds the floor (the plant then holds it), at most 2 cm below; and it
     # never goes further below the floor than that before.
     late = (~rising) & (remaining <= 0.0)
-    z = jnp.where(late, jnp.minimum(state.pos[2], 0.0) - land_speed * dt, z)
-    below = z < -Z_FLOOR_DEPTH
-    z = jnp.maximum(z, -Z_FLOOR_DEPTH)
+    z = jnp.where(late, jnp.minimum(state.pos[2], land_z) - land_speed * dt, z)
+    below = z < land_z - Z_FLOOR_DEPTH
+    z = jnp.maximum(z, land_z - Z_FLOOR_DEPTH)
     vz, az = jnp.where(below, 0.0, vz), jnp.where(below, 0.0, az)
     return SwingState(pos=jnp.concatenate([xy, z[None]]), vel=jnp.concatenate([vxy, vz[None]]),
                       acc=jnp.concatenate([axy, az[None]]), correction=state.correction)
