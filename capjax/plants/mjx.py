@@ -790,10 +790,12 @@ def foot_references(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd,
     sup = gs.support
     swing_side = 1 - sup
     in_ss = (~gs.landed) & (~gs.fall_mode)
+    # (the ground's height under a sole site, m; without a step no op at all, so that the
+    # program is the one without terrain)
     if step is None:
-        ground = lambda xy: 0.0  # noqa: E731
+        ground = lambda pos: 0.0  # noqa: E731
     else:
-        ground = lambda xy: perturb.ground_height(step, xy, c.model.step_known)  # noqa: E731
+        ground = lambda pos: perturb.ground_height(step, pos[:2], c.model.step_known)  # noqa: E731
     sw = swing_lib.swing_step(ls.swing, cmd.target, gs.t, cmd.t_land,
                               config.swing_height, dt, config.land_speed,
                               config.swing_xy_lead, config.swing_max_speed,
@@ -807,14 +809,17 @@ def foot_references(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd,
     # In double support the reference waits on the foot that lifts off next (the current
     # support foot); in fall mode on the swing foot.
     rest_side = jnp.where(gs.landed, sup, swing_side)
-    sw_rest = swing_lib.SwingState(pos=e.sole_pos[rest_side].at[2].set(
-                                       ground(e.sole_pos[rest_side, :2])),
+    rest = e.sole_pos[rest_side]
+    sw_rest = swing_lib.SwingState(pos=rest.at[2].set(ground(rest)),
                                    vel=jnp.zeros(3), acc=jnp.zeros(3),
                                    correction=jnp.zeros(3))
     sw = jax.tree_util.tree_map(lambda a, b: jnp.where(in_ss, a, b), sw, sw_rest)
     swing_target = sw.pos - corr
-    sole_targets = jnp.stack([e.sole_pos[0].at[2].set(ground(e.sole_pos[0, :2])),
-                              e.sole_pos[1].at[2].set(ground(e.sole_pos[1, :2]))])
+    if step is None:
+        sole_targets = jnp.stack([e.sole_pos[0].at[2].set(0.0), e.sole_pos[1].at[2].set(0.0)])
+    else:
+        sole_targets = e.sole_pos.at[:, 2].set(jnp.stack([ground(e.sole_pos[0]),
+                                                          ground(e.sole_pos[1])]))
     # In double support both feet are held where they were when it began (the landed foot
     # where its swing reference ended): a foot carrying little load would drift with the
     # body if targeted at its own measured position (a heavy robot slid its landed foot by
@@ -824,9 +829,9 @@ def foot_references(config: MjxConfig, c: RolloutConsts, ls: LoopState, gs, cmd,
         land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(0.0), ls.land_pos)
         z_floor = 0.0
     else:
-        z_ss = jnp.stack([ground(ss_targets[0, :2]), ground(ss_targets[1, :2])])
+        z_ss = jnp.stack([ground(ss_targets[0]), ground(ss_targets[1])])
         land_pos = jnp.where(in_ss, ss_targets.at[:, 2].set(z_ss), ls.land_pos)
-        z_floor = ground(land_pos[swing_side, :2])
+        z_floor = ground(land_pos[swing_side])
     # A landed foot that has not found the floor yet (late touchdown) keeps descending at
     # the landing speed, at most 2 cm below the floor plane.
     sink = gs.landed & ~gs.fall_mode & ~e.contact[swing_side]
