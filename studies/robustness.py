@@ -5,7 +5,11 @@ the loop), the largest recoverable impulse per push direction is bisected at the
 value and at the error's levels (``robustness.toml`` is the base spec: CHIDORI, 0.1 s
 pushes at mid right single support, 4 s rollouts). Every error with the same number of
 levels is one chunk shape, so the batched model runs in the executable compiled once
-(errors are array inputs); a delay is a static setting and compiles its own.
+(errors are array inputs); a delay is a static setting and compiles its own, and the
+terrain step (``model.step_height``: a step up under the left foot's landing of the
+pushed step, reaching 0.4 m beyond its sole, with the controller not told of it and, in
+the ``|step_known=1`` row, told) runs in the plant whose model carries the step (one more
+compile, shared by both rows).
 
     python studies/robustness.py [--out DIR] [--gpu] [--only ERROR ...]
     python studies/robustness.py --joint [--num N] [--out DIR]
@@ -37,8 +41,14 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 
-#: error -> (nominal value, levels). Axis names are sweep axes; ``simulation.*`` names a
-#: static MjxConfig setting (one compile per value).
+#: The terrain rows' fixed [model] fields: the step reaches 0.4 m beyond the nominal
+#: landing's sole (the stride limits' reach: a modified landing is on it too, not on its
+#: edge). ``|step_known=1``: the controller is told the step (capjax.perturb).
+TERRAIN = {"step_margin": 0.4}
+
+#: error -> (nominal value, levels). Axis names are sweep axes (``axis|field=value``: with
+#: that fixed [model] field too); ``simulation.*`` names a static MjxConfig setting (one
+#: compile per value).
 CPU_ERRORS = {
     "model.mass_scale": (1.0, [0.8, 1.2]),
     "model.torso_com_x": (0.0, [-0.03, 0.03]),
@@ -46,6 +56,8 @@ CPU_ERRORS = {
     "model.kp_scale": (1.0, [0.7, 0.5]),
     "model.sole_scale": (1.0, [0.9, 0.8]),
     "sensing.com_vel": (0.0, [0.02, 0.05]),
+    "model.step_height": (0.0, [0.02, 0.04]),
+    "model.step_height|step_known=1": (0.0, [0.02, 0.04]),
 }
 GPU_ERRORS = {
     "model.mass_scale": (1.0, [0.7, 0.8, 0.9, 1.1, 1.2, 1.3]),
@@ -67,7 +79,18 @@ GPU_ERRORS = {
     "sensing.zmp": (0.0, [0.002, 0.005, 0.01, 0.02, 0.03, 0.05]),
     "simulation.sensing_delay": (0, [1, 2, 3, 5, 8, 12]),
     "simulation.actuation_delay": (0, [1, 2, 3, 5, 8, 12]),
+    "model.step_height": (0.0, [0.005, 0.01, 0.015, 0.02, 0.03, 0.04]),
+    "model.step_height|step_known=1": (0.0, [0.005, 0.01, 0.015, 0.02, 0.03, 0.04]),
 }
+
+
+def axis_of(name: str) -> tuple[str, dict]:
+    """(the sweep axis, its fixed [model] fields) of an error's name."""
+    axis, _, extra = name.partition("|")
+    fixed = {k: float(v) for k, v in (kv.split("=") for kv in extra.split(",") if kv)}
+    if axis == "model.step_height":
+        fixed = {**TERRAIN, **fixed}
+    return axis, fixed
 
 
 def spec_for(base: dict, name: str, values, directions, tol) -> dict:
@@ -76,11 +99,14 @@ def spec_for(base: dict, name: str, values, directions, tol) -> dict:
     raw = copy.deepcopy(base)
     raw["boundary"]["tol"] = tol
     raw["boundary"]["axes"] = {"direction": {"values": list(directions)}}
-    if name.startswith("simulation."):
-        raw.setdefault("simulation", {})[name.split(".", 1)[1]] = values
+    axis, fixed = axis_of(name)
+    if axis.startswith("simulation."):
+        raw.setdefault("simulation", {})[axis.split(".", 1)[1]] = values
     else:
-        raw["boundary"]["axes"][name] = {"values": list(values)}
-    raw["name"] = f"robustness_{name.replace('.', '_')}"
+        raw["boundary"]["axes"][axis] = {"values": list(values)}
+    if fixed:
+        raw.setdefault("model", {}).update(fixed)
+    raw["name"] = "robustness_" + "".join(c if c.isalnum() else "_" for c in name)
     return raw
 
 
@@ -104,7 +130,8 @@ def run(errors, directions, tol, progress=True):
             ds = cj.run_boundary(cj.load_spec(spec_for(base, name, values, directions, tol)),
                                  progress=progress)
             # (dims: direction, then the error's axis)
-            best = np.asarray(ds["max_impulse"].transpose(name, "direction").values)
+            best = np.asarray(ds["max_impulse"].transpose(axis_of(name)[0],
+                                                          "direction").values)
             cells = best.size
         dt = time.perf_counter() - t0
         timing.append((name, cells, dt))
@@ -122,6 +149,8 @@ def ranking(res):
     nominal mean), dearest first."""
     rows = []
     for name, (values, best) in res.items():
+        # (NaN: even the lowest impulse, 0, fell: the robot falls unpushed, no region)
+        best = np.where(np.isnan(best), 0.0, best)
         lost = best[0][None] - best[1:]                  # (level, direction), > 0 lost
         i = int(np.nanargmax(np.nanmean(lost, axis=1)))
         rows.append((name, float(np.nanmean(lost[i])), float(np.nanmax(lost)),

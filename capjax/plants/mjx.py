@@ -47,7 +47,17 @@ landing unloaded the stance foot, which hopped and slid up to 20 cm), and a foot
 not touched by then keeps descending in double support until it does. Touchdown is measured per step
 (first contact of the swing sole after it rose 5 mm) against the plan (``touchdown_error``).
 
-A fall (``Record.fell``) is a non-foot geom touching the floor, the COG below
+A plant built with ``terrain=True`` carries a terrain step (a box,
+:func:`capjax.robots.with_step`) that ``ModelError.step_height`` places under the next
+footstep after the push onset (:mod:`capjax.perturb`; stage :func:`terrain_step`, then
+the physics steps the model with the box where it is). It is ground like the floor: the
+soles' contacts with it are support (forces, ZMP, contact, touchdown), a non-foot geom
+touching it is a fall. The controller assumes flat ground at z = 0 unless told the step
+(``ModelError.step_known``: then each sole's target and the swing's landing take the
+step's top where the sole is over its footprint); the LIPM keeps its constant COG height
+either way. Without ``terrain`` the program is the one without it, op for op.
+
+A fall (``Record.fell``) is a non-foot geom touching the floor (or the step), the COG below
 ``fall_com_ratio`` of its nominal height, or the torso tilted past ``fall_tilt`` from
 upright (1 rad by default: a robot tilted that far does not walk on); or a rollout that
 ends *unsettled*: upright, but with its measured capture point more than
@@ -450,7 +460,9 @@ class MjxPlant:
     trajectory or None)`` that is jit/vmap-compatible (single robot; vmap outside).
     ``physics``: the backend of its physics step (:mod:`capjax.physics`; ``"jax"`` or, on
     an NVIDIA GPU with warp-lang, ``"warp"``); estimation and IK use MJX's JAX model
-    ``mx`` either way.
+    ``mx`` either way. ``terrain``: the model carries the terrain step
+    (``ModelError.step_height``, the rollout's optional ``model`` argument; its trajectory
+    then has ``step_placed``, ``step_pos`` and ``step_size``, the step's box).
     """
 
     def __init__(self, robot_name: str = "chidori", solver=None, physics: str = "jax",

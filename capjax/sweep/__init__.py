@@ -77,7 +77,8 @@ to float32 noise over a rollout, not bit for bit: a cell replayed with the other
 The robot's errors (full body only; :mod:`capjax.perturb`): ``[model]`` sets fields of
 :class:`capjax.perturb.ModelError` (the simulated robot against its MJCF: ``mass_scale``,
 ``torso_mass_scale``, ``torso_com_x/y/z``, ``friction_scale``, ``kp_scale``, ``kv_scale``,
-``damping_scale``, ``armature_scale``, ``sole_scale``) and ``[sensing]`` those of
+``damping_scale``, ``armature_scale``, ``sole_scale``, ``floor_pitch/roll``; the terrain
+step ``step_height``, ``step_margin``, ``step_known``) and ``[sensing]`` those of
 :class:`capjax.perturb.SensorNoise` (``com``, ``com_vel``, ``force``, ``zmp`` standard
 deviations, ``seed``), in every cell; ``model.<field>`` and ``sensing.<field>`` axes sweep
 them (batched: one compiled program for any values)::
@@ -86,6 +87,11 @@ them (batched: one compiled program for any values)::
     model.mass_scale = {values = [0.8, 1.0, 1.2]}
     model.friction_scale = {start = 0.3, stop = 1.0, num = 8}
     "sensing.com_vel" = {random = {low = 0.0, high = 0.05, method = "sobol"}, num = 64}
+
+A terrain step (``model.step_height`` in ``[model]`` or as an axis, m in [0, 0.2]; 0: none)
+is a box under the next footstep after the push onset (:mod:`capjax.perturb` says where and
+when); a spec that asks for one runs in a plant whose model carries the box (its own
+compiled program: the box's contact slots cost every physics step), any height in it.
 
 The controller's own model error is its ``[params]`` (``mass``, ``com_height``, ``sole``:
 what it believes). Delays are static loop settings: ``[simulation] sensing_delay`` and
