@@ -185,6 +185,8 @@ def test_step_fields_validate_and_need_a_terrain_plant():
     with pytest.raises(ConfigError, match="ModelError.step_margin = -0.1 must be finite and "
                                           "in \\[0, 1\\] m"):
         perturb.ModelError(step_margin=-0.1).validate()
+    with pytest.raises(ConfigError, match="ModelError.step_known = 0.5 must be 0 or 1"):
+        perturb.ModelError(step_known=0.5).validate()
     with pytest.raises(ConfigError, match="need plant = 'mjx'"):
         from capjax.sweep import load_spec
         load_spec(SPEC.replace('plant = "mjx"', 'plant = "lipm"'))
