@@ -20,23 +20,23 @@ controller's parameters):
   ``step_height`` under that step's *nominal* landing (the gait's planned footprint,
   before the controller's modifications), covering the sole's rectangle there and
   ``step_margin`` beyond it on every side but the stance foot's, where it ends half way
-  between the two soles' inner edges (so it never reaches under the stance foot); it
-  stays there for the rest of the rollout. A block that appears mid-swing is the only
+  between the two soles' inner edges (so it never reaches under the stance foot); it stays
+  there for the rest of the rollout. A block that appears mid-swing is the only
   static-looking step a gait stepping on the spot (the default) can meet: its foot lands
   where it lifted off. Height 0 (default) never places it: the box stays
-  :data:`capjax.robots.STEP_AWAY_DEPTH` below the floor, out of reach of every geom, so the
-  physics is that of the robot without it (in C MuJoCo bit for bit; in MJX to rounding:
-  its fixed contact slots hold the step's inactive contacts too). The block counts as ground: sole contacts with
-  it are support (forces, ZMP, touchdown), any other geom touching it is a fall. By
-  default the controller does not know it: it assumes flat ground at z = 0 and a constant
-  COG height (the LIPM), so the swing foot aims at z = 0, meets the block early
-  (touchdown by contact) and both soles' targets stay at z = 0: the IK's legs are those
-  of a flat stance, and with one foot on the block the robot pivots about it (on CHIDORI
-  the other foot lifted off in double support and the unpushed robot fell on a 1 cm
-  step). With ``step_known = 1`` the controller is told the block (as a perfect terrain
-  map would): a sole over its footprint is targeted at its top, and the swing rises
-  ``swing_height`` above the landing's ground and descends onto it; the COG height target
-  is unchanged.
+  :data:`capjax.robots.STEP_AWAY_DEPTH` below the floor, out of reach of every geom, so
+  the physics is that of the robot without it (in C MuJoCo bit for bit; in MJX to
+  rounding: its fixed contact slots hold the step's inactive contacts too). The block
+  counts as ground: sole contacts with it are support (forces, ZMP, touchdown), any other
+  geom touching it is a fall. By default the controller does not know it: it assumes flat
+  ground at z = 0 and a constant COG height (the LIPM), so the swing foot aims at z = 0,
+  meets the block early (touchdown by contact) and both soles' targets stay at z = 0: the
+  IK's legs are those of a flat stance, and with one foot on the block the robot pivots
+  about it (on CHIDORI the other foot lifted off in double support and the unpushed robot
+  fell on a 1 cm step). With ``step_known = 1`` the controller is told the block (as a
+  perfect terrain map would): a sole over its footprint is targeted at its top, and the
+  swing rises ``swing_height`` above the landing's ground and descends onto it; the COG
+  height target is unchanged.
 - :class:`SensorNoise`: seeded white Gaussian noise, per control tick, on the estimated
   COM, COM velocity, each sole's normal force and the measured ZMP.
 

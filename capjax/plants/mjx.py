@@ -535,8 +535,9 @@ class MjxPlant:
             if model is not None and not self.terrain:
                 h = _concrete(model.step_height)
                 if h is not None and np.any(h != 0.0):
+                    h0 = float(np.ravel(h)[np.argmax(np.ravel(h) != 0.0)])
                     raise ConfigError(
-                        f"ModelError.step_height = {float(np.ravel(h)[np.argmax(np.ravel(h) != 0)]):g} m "
+                        f"ModelError.step_height = {h0:g} m "
                         f"needs the terrain step in the model: MjxPlant(..., terrain=True) (a "
                         f"sweep builds it when its spec sets model.step_height)")
             if model is None and self.terrain:
