@@ -3,8 +3,9 @@ through the mjx.Model, against C MuJoCo with the same box placed by hand; height
 robot without it; no recompilation per height; spec keys and errors; and the closed loop
 walking onto a 2 cm step.
 
-Cost on a 2-core CPU: the physics test compiles a 3-world float64 scan of 80 MJX steps;
-the closed-loop test one 2-world loop of 1.6 s (float32); the rest is host-side.
+Cost on a 2-core CPU: the physics test compiles a 3-world float64 scan of 80 MJX steps
+(38 s on an idle machine, 70-100 s shared); the closed-loop test one 3-world loop of
+1.8 s (float32; 38 s idle, about 100 s shared); the rest is host-side.
 """
 
 import copy
