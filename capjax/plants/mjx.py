@@ -1100,8 +1100,8 @@ def terrain_step(c: RolloutConsts, ls: LoopState, gs, e, time) -> perturb.StepSt
     clear = jnp.stack([jnp.min(dist[jnp.asarray(c.layout.left, jnp.int32)]),
                        jnp.min(dist[jnp.asarray(c.layout.right, jnp.int32)])])[1 - sup]
     swinging = ~gs.landed & ~gs.fall_mode
-    return perturb.update_step(ls.step, c.model, c.model_index, time, c.push.onset, swinging,
-                               1 - sup, clear, gs.queue[0], e.sole_pos[sup, :2])
+    return perturb.update_step(ls.step, c.model, c.model_index, time, first_push(c.push).onset,
+                               swinging, 1 - sup, clear, gs.queue[0], e.sole_pos[sup, :2])
 
 
 @_stage("step_physics")
