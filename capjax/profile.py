@@ -252,9 +252,13 @@ def format_profile(r: dict, title: str) -> str:
     lines.append("  by stage (MJX named scopes):   " + ", ".join(
         f"{s} {v / k:.1%}" for s, v in r["by_stage"].items()))
     lines.append("  by MJX function (stage/callee):")
+    small = [v for v in r["by_part"].values() if not v / k >= 0.001]
     for part, v in r["by_part"].items():
         if v / k >= 0.001:
             lines.append(f"    {part:<44} {v * 1e3:>9.2f} ms {v / k:>7.1%}")
+    if small:  # (one row for the many tiny ones, so that the rows add up to the kernel time)
+        rest = f"({len(small)} parts under 0.1 %)"
+        lines.append(f"    {rest:<44} {sum(small) * 1e3:>9.2f} ms {sum(small) / k:>7.1%}")
     lines.append(f"  {'costliest instructions':<36} {'stage':<17} {'MJX function':<34} {'ms':>8} {'calls':>6}")
     for op, st, part, s, c in r["top"]:
         lines.append(f"  {op[:36]:<36} {st:<17} {part[:34]:<34} {s * 1e3:>8.2f} {c:>6}")

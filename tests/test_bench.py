@@ -203,12 +203,12 @@ def test_bench_profile_prints_kernel_shares(capsys):
     assert m, out
     assert _num(m.group(1)) > 0 and float(m.group(3)) > 0 and int(m.group(4)) > 100
     shares = dict((k, float(v)) for k, v in re.findall(
-        r"^\s{4}(\S+)\s+[\d.]+ ms\s+([\d.]+)%$", out, re.M))
+        r"^\s{4}(\S.*?)\s+[\d.]+ ms\s+([\d.]+)%$", out, re.M))
     for part in ("forward/solve", "fwd_position/kinematics", "fwd_position/collision",
                  "fwd_position/make_constraint"):
         assert shares.get(part, 0) > 0, (part, out)
-    # rows under 0.1 % are left out of the table: what is listed covers most of the time
-    assert 90 < sum(shares.values()) < 100.5
+    # parts under 0.1 % share one row: the rows add up to the kernel time (to rounding)
+    assert 99 < sum(shares.values()) < 101, out
 
 
 def test_fit_batch_leaves_headroom_for_xla(monkeypatch):
