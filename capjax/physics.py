@@ -1,9 +1,11 @@
 """The physics backend of the full-body plant: MJX's JAX implementation or its NVIDIA Warp one.
 
-``"jax"`` (the default) is MJX's JAX implementation: it runs on any device and is the only
-one that differentiates. ``"warp"`` is MJX's MuJoCo Warp implementation
+``"jax"`` (the Python API's default) is MJX's JAX implementation: it runs on any device and
+is the only one that differentiates. ``"warp"`` is MJX's MuJoCo Warp implementation
 (``mjx.put_model(m, impl="warp")``, called from JAX through its FFI): not differentiable,
-and built for NVIDIA GPUs, where it is the faster one (``capjax bench`` measures both).
+and built for NVIDIA GPUs, where it is the faster one (``capjax bench`` measures both). A
+spec's default, ``"auto"``, is resolved by :func:`resolve`: Warp where it runs and serves,
+JAX elsewhere.
 
 The closed loop keeps its state in MJX's JAX layout whatever the backend (the estimator,
 the IK and the records read it unchanged); with ``"warp"`` each physics step hands the
@@ -21,7 +23,10 @@ from capjax.errors import ConfigError
 
 #: Physics backends (``[simulation] physics``; ``MjxPlant(physics=...)``).
 BACKENDS = ("jax", "warp")
+#: The Python API's backend (``MjxPlant``): the one that differentiates and runs anywhere.
 DEFAULT = "jax"
+#: A spec's ``[simulation] physics`` when it names none: :func:`resolve` picks the backend.
+SPEC_DEFAULT = "auto"
 
 #: Contacts allotted per world in MuJoCo Warp's contact buffer (shared by all worlds of a
 #: batch) and constraint rows per world. CHIDORI standing holds 8 (sphere soles on the
@@ -54,6 +59,28 @@ def check(physics, field: str = "physics", allow_cpu: bool = False) -> str:
         if why is not None and not (allow_cpu and why.startswith("no NVIDIA GPU")):
             raise ConfigError(f"{field} = \"warp\": {why}")
     return physics
+
+
+def resolve(physics: str, *, errors: bool = False, terrain: bool = False,
+            field: str = "simulation.physics") -> str:
+    """The backend a sweep runs for ``physics`` (``"jax"``, ``"warp"`` or ``"auto"``).
+
+    ``"auto"`` is MuJoCo Warp where it runs and serves: an NVIDIA GPU with warp-lang
+    (:func:`warp_missing`), exactly one GPU visible to JAX (Warp's FFI call is not sharded
+    here), and a spec without model or sensing errors (``errors``) or a terrain step
+    (``terrain``), which batch the model and need MJX's JAX implementation. Anywhere else it
+    is ``"jax"``. Measured on an H200 (studies/README, "MuJoCo Warp physics"): the closed
+    loop 2.2x faster on Warp, a fresh 10,000-push sweep 21.8 s against 45.8 s, and the
+    default study's outcomes alike (202 / 201 of 256 recovered). ``"jax"`` and ``"warp"``
+    are returned as given (checked where the plant is built)."""
+    if physics not in (*BACKENDS, "auto"):
+        raise ConfigError(f"{field} = {physics!r} must be one of {[*BACKENDS, 'auto']}")
+    if physics != "auto":
+        return physics
+    if errors or terrain or warp_missing() is not None:
+        return "jax"
+    import jax
+    return "warp" if len([d for d in jax.devices() if d.platform == "gpu"]) == 1 else "jax"
 
 
 def put_model(m, physics: str):

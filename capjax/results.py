@@ -98,7 +98,8 @@ def provenance(spec, timing: Mapping, devices=None) -> dict:
         "plant": spec.plant,
         "seed": int(spec.seed),
         "dt_s": float(spec.config.dt),  # control tick
-        **({"physics_dt_s": float(spec.config.timestep)} if spec.plant == "mjx" else {}),
+        **({"physics_dt_s": float(spec.config.timestep), "physics": spec.config.physics}
+           if spec.plant == "mjx" else {}),
         "duration_s": float(spec.config.duration),
         "standing_time_s": float(spec.config.standing_time),
         "step_time_s": float(spec.gait.step_time),

@@ -41,8 +41,19 @@ for stage in "${stages[@]}"; do
     run ${T_LOOP:-140} python3 -m capjax bench --plant mjx --physics warp jax --batches 65536 \
         --duration 0.25 --repeats 1 ;;
   sweep)  # a fresh 10,000-push sweep on each backend
-    run ${T_SWEEP:-200} python3 -m capjax bench --plant all --physics jax warp --batches 16384 \
+    # shellcheck disable=SC2086
+    run ${T_SWEEP:-200} python3 -m capjax bench --plant all --physics jax warp --batches ${SWEEP_BATCHES:-16384 65536} \
         --duration 0.25 --repeats 1 --sweep-cells 10000 --no-progress ;;
+  default)  # the default study as a user runs it (physics "auto": Warp here), then on JAX
+    run ${T_DEFAULT:-150} python3 -m capjax sweep --out "$OUT/default_auto" --no-plots --no-progress
+    [ -n "${DEFAULT_JAX:-}" ] && run ${T_DEFAULT:-150} python3 -m capjax sweep --out "$OUT/default_jax" \
+        --no-plots --no-progress --set simulation.physics=jax ;;
+  robust)  # issue 24's GPU study in one process (its model and sensing errors as one design:
+    # six concurrent processes were slower, 45-54 s a bisection step each instead of 5 s:
+    # the GPU runs one process's kernels at a time)
+    run ${T_ROBUST:-590} python3 studies/robustness.py --gpu --out "$OUT/robustness" ${ROBUST_ONLY:+--only $ROBUST_ONLY} ;;
+  joint)  # issue 24's joint Sobol study at GPU size
+    run ${T_JOINT:-500} python3 studies/robustness.py --joint --gpu --num 1024 --out "$OUT/joint" ;;
   parts)  # compile time per part of the closed loop
     run ${T_PARTS:-150} python3 studies/compile_parts.py --batch 16384 ;;
   esac

@@ -3,12 +3,14 @@
 For each error alone (a ``model.*`` or ``sensing.*`` axis of capjax.perturb, or a delay of
 the loop), the largest recoverable impulse per push direction is bisected at the nominal
 value and at the error's levels (``robustness.toml`` is the base spec: CHIDORI, 0.1 s
-pushes at mid right single support, 4 s rollouts). Every error with the same number of
-levels is one chunk shape, so the batched model runs in the executable compiled once
-(errors are array inputs); a delay is a static setting and compiles its own, and the
-terrain step (``model.step_height``: a step up under the left foot's landing of the
-pushed step, reaching 0.4 m beyond its sole, with the controller not told of it and, in
-the ``|step_known=1`` row, told) runs in the plant whose model carries the step (one more
+pushes at mid right single support, 4 s rollouts). The model and sensing errors run
+together, as one design of ``{samples}`` axes (the nominal robot, then each error's levels
+with the others nominal): one bisection whose cells are all in flight at once, in the
+executable compiled once (errors are array inputs; on a GPU the whole design costs what
+one error alone did). A delay is a static setting and compiles its own, and the terrain
+step (``model.step_height``: a step up under the left foot's landing of the pushed step,
+reaching 0.4 m beyond its sole, with the controller not told of it and, in the
+``|step_known=1`` row, told) runs in the plant whose model carries the step (one more
 compile, shared by both rows).
 
     python studies/robustness.py [--out DIR] [--gpu] [--only ERROR ...]
@@ -110,12 +112,60 @@ def spec_for(base: dict, name: str, values, directions, tol) -> dict:
     return raw
 
 
+def batched(errors) -> dict:
+    """The errors that one bisection can run together: ``model.*`` / ``sensing.*`` axes
+    without fixed [model] fields (the terrain rows need a plant of their own, delays are
+    static settings)."""
+    return {n: v for n, v in errors.items()
+            if n.startswith(("model.", "sensing.")) and not axis_of(n)[1]}
+
+
+def design(errors) -> tuple[dict, dict]:
+    """One-error-at-a-time design of ``errors`` (:func:`batched`) as ``{samples}`` axes:
+    sample 0 is the nominal robot, then each error's levels with the others nominal.
+    Returns (the boundary axes, {error: sample indices of [nominal, *levels]})."""
+    names = list(errors)
+    cols = {n: [errors[n][0]] for n in names}
+    rows = {}
+    for n in names:
+        nominal, levels = errors[n]
+        rows[n] = [0]
+        for v in levels:
+            rows[n].append(len(cols[n]))
+            for m in names:
+                cols[m].append(v if m == n else errors[m][0])
+    return {axis_of(n)[0]: {"samples": [float(x) for x in c]} for n, c in cols.items()}, rows
+
+
 def run(errors, directions, tol, progress=True):
-    """``{error: (values, max_impulse (len(values), len(directions)))}`` and the timings."""
+    """``{error: (values, max_impulse (len(values), len(directions)))}`` and the timings.
+
+    The errors of :func:`batched` run as one bisection of one design (one compiled chunk
+    program, every cell in flight together: on a GPU the batch costs what one error's
+    does); delays and the terrain rows run one by one."""
     import capjax as cj
     base = cj.load_spec(HERE / "robustness.toml").raw
     out, timing = {}, []
+    together = batched(errors)
+    if together:
+        t0 = time.perf_counter()
+        raw = spec_for(base, next(iter(together)), [0.0], directions, tol)
+        axes, rows = design(together)
+        raw["boundary"]["axes"] = {"direction": {"values": list(directions)}, **axes}
+        raw["name"] = "robustness_errors"
+        ds = cj.run_boundary(cj.load_spec(raw), progress=progress)
+        best_all = np.asarray(ds["max_impulse"].transpose("sample", "direction").values)
+        dt = time.perf_counter() - t0
+        timing.append(("(model and sensing errors together)", best_all.size, dt))
+        print(f"{len(together)} model and sensing errors in one design: {best_all.shape[0]} "
+              f"robots x {len(directions)} directions, {dt:.0f} s")
+        for name in together:
+            nominal, levels = errors[name]
+            out[name] = (np.asarray([nominal, *levels], float), best_all[rows[name]])
+            _print_rows(name, out[name], directions)
     for name, (nominal, levels) in errors.items():
+        if name in together:
+            continue
         values = [nominal, *levels]
         t0 = time.perf_counter()
         if name.startswith("simulation."):
@@ -136,11 +186,15 @@ def run(errors, directions, tol, progress=True):
         dt = time.perf_counter() - t0
         timing.append((name, cells, dt))
         out[name] = (np.asarray(values, float), best)
-        print(f"{name}: {dt:.0f} s for {cells} cells; region (N s) per direction "
-              f"{list(directions)}:")
-        for v, row in zip(values, best):
-            print(f"  {v:>8g}: " + " ".join(f"{x:5.1f}" for x in row))
+        print(f"{name}: {dt:.0f} s for {cells} cells")
+        _print_rows(name, out[name], directions)
     return out, timing
+
+
+def _print_rows(name, res, directions):
+    print(f"{name}: region (N s) per direction {list(directions)}:")
+    for v, row in zip(*res):
+        print(f"  {v:>8g}: " + " ".join(f"{x:5.1f}" for x in row))
 
 
 def ranking(res):
@@ -271,7 +325,15 @@ def main(argv=None):
     ap.add_argument("--only", nargs="*", help="run only these errors")
     ap.add_argument("--joint", action="store_true", help="the joint Sobol study instead")
     ap.add_argument("--num", type=int, default=8, help="--joint: Sobol points")
+    ap.add_argument("--plot", nargs="+", type=Path, metavar="DIR",
+                    help="draw the figure and ranking from the robustness.nc of these "
+                         "directories (runs of disjoint --only sets, merged) into --out")
     a = ap.parse_args(argv)
+    if a.plot:
+        res, directions = load(a.plot)
+        figure(res, directions, a.out)
+        report(res)
+        return
     if a.joint:
         joint(a.num, a.out, a.gpu)
         return
@@ -284,11 +346,37 @@ def main(argv=None):
     t0 = time.perf_counter()
     res, timing = run(errors, directions, tol)
     save(res, directions, tol, a.out)
-    figure(res, directions, a.out)
-    print(f"total {time.perf_counter() - t0:.0f} s; ranking (region lost at each error's "
-          f"worst level, N s: mean over directions / the worst direction):")
+    print(f"total {time.perf_counter() - t0:.0f} s")
+    try:
+        figure(res, directions, a.out)
+    except ImportError:  # (the GPU image has no matplotlib: --plot DIR elsewhere)
+        print("no matplotlib: draw the figure with --plot", a.out)
+    report(res)
+
+
+def report(res):
+    print("ranking (region lost at each error's worst level, N s: mean over directions / "
+          "the worst direction):")
     for name, lost, worst, level, nominal in ranking(res):
         print(f"  {name:24s} {lost:+5.1f} / {worst:+5.1f} of {nominal:.1f}  at {level:g}")
+
+
+def load(dirs):
+    """``(res, directions)`` of :func:`run` from the ``robustness.nc`` of ``dirs`` (their
+    errors, in order; the same directions in each)."""
+    import xarray as xr
+    res, directions = {}, None
+    for d in dirs:
+        with xr.open_dataset(Path(d) / "robustness.nc", engine="h5netcdf") as ds:
+            dirs_here = tuple(float(x) for x in ds["direction"].values)
+            if directions is not None and dirs_here != directions:
+                raise SystemExit(f"{d}: directions {dirs_here} differ from {directions}")
+            directions = dirs_here
+            for i, name in enumerate(ds["error"].values):
+                v = ds["value"].values[i]
+                n = int(np.sum(np.isfinite(v)))
+                res[str(name)] = (v[:n], ds["max_impulse"].values[i, :n])
+    return res, directions
 
 
 if __name__ == "__main__":

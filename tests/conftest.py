@@ -7,7 +7,9 @@ import pytest
 # through LipmConfig.dtype.
 jax.config.update("jax_enable_x64", True)
 # The command's persistent compilation cache (on by default for users) stays off in tests
-# run in this process; test_cli's cache test turns it on in subprocesses of its own.
+# run in this process; test_cli's cache test turns it on in subprocesses of its own. (A
+# cache shared by the session's tests was tried: no program is compiled alike by two
+# files often enough to pay for writing every executable: 21:42 against 20:33.)
 os.environ.setdefault("CAPJAX_COMPILE_CACHE", "off")
 # Tests in this process run on one CPU device, as they were written (``import capjax``
 # would ask for one per core); the commands the tests start in subprocesses keep capjax's
@@ -68,3 +70,19 @@ def _run_mjx_cases(robot, cases, strategies, *, height, duration=13.6):
 def run_mjx_cases():
     """:func:`_run_mjx_cases`, for the module-scoped closed-loop batches."""
     return _run_mjx_cases
+
+
+# The slowest files first (seconds on the 2-core development CPU, 2026-12-20): pytest-xdist's
+# ``--dist loadfile`` hands files to its workers in collection order, so the long
+# compile-bound files starting last would leave one worker idle while the other finishes.
+SLOW_FILES = ("test_devices.py", "test_terrain.py", "test_ik.py", "test_robots.py",
+              "test_model_error.py", "test_mjx_gradient.py", "test_pushes.py",
+              "test_sweep_mjx.py", "test_model_error_loop.py", "test_mjx_jaxon.py",
+              "test_tune.py", "test_mjx_loop.py", "test_render.py", "test_bench.py",
+              "test_notebooks.py", "test_signals.py", "test_cli.py", "test_sensing.py",
+              "test_mjx_am.py")
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(SLOW_FILES)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(SLOW_FILES)))  # (stable)

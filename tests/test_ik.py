@@ -52,6 +52,9 @@ from capjax.wholebody import kinematics as K
 N_ITER = 2
 DT = 0.002
 _step = jax.jit(ik_step, static_argnames=("n_iter", "jacobian"))
+# (report=False, what sweeps use; shared by the tests that need it: one compile per option)
+_step_quiet = jax.jit(functools.partial(ik_step, n_iter=N_ITER, report=False),
+                      static_argnames="momentum")
 
 
 _DEV = jax.devices("cpu")[0]
@@ -387,11 +390,15 @@ def test_unrolled_linsolve_gives_the_same_ik_steps():
     tg = tg.replace(com=tg.com + jnp.array([0.02, 0.0, 0.15]))
     w, lim = _commit((default_weights(), jnp.asarray(robot.theta_lim)))
     out = {}
+    # (LAPACK's is the default: the module's compiled step)
+    unrolled = jax.jit(functools.partial(ik_step, n_iter=N_ITER, linsolve="unrolled"))
     for name in ("unrolled", "lapack"):
-        step = jax.jit(functools.partial(ik_step, n_iter=N_ITER, linsolve=name))
         q = q0
         for _ in range(4):
-            q, info = step(mx, c, q, _commit(tg), w, theta_lim=lim)
+            if name == "unrolled":
+                q, info = unrolled(mx, c, q, _commit(tg), w, theta_lim=lim)
+            else:
+                q, info = _tick(mx, c, q, tg, w, robot.theta_lim)
         out[name] = (np.asarray(q), float(info.com_err))
     np.testing.assert_allclose(out["unrolled"][0], out["lapack"][0], atol=1e-9)
     np.testing.assert_allclose(out["unrolled"][1], out["lapack"][1], atol=1e-9)
@@ -406,8 +413,7 @@ def test_without_report_the_same_posture():
     tg = _targets(robot, mx, q0)
     tg = _commit(tg.replace(com=tg.com + jnp.array([0.03, 0.02, 0.12])))
     w, lim = _commit((default_weights(), jnp.asarray(robot.theta_lim)))
-    q_r, info = jax.jit(functools.partial(ik_step, n_iter=N_ITER, report=False))(
-        mx, c, q0, tg, w, theta_lim=lim)
+    q_r, info = _step_quiet(mx, c, q0, tg, w, theta_lim=lim)
     assert info is None
     q_l, _ = _tick(mx, c, q0, tg, w, robot.theta_lim)
     np.testing.assert_allclose(np.asarray(q_r), np.asarray(q_l), atol=1e-12)
@@ -458,9 +464,8 @@ def test_without_momentum_task_the_same_as_zero_weight():
     tg = _targets(robot, mx, q0)
     tg = _commit(tg.replace(com=tg.com + jnp.array([0.03, 0.02, 0.12]),
                             ang_mom=jnp.array([0.0, 3.0, 0.0])))
-    lim = jnp.asarray(robot.theta_lim)
-    step = jax.jit(functools.partial(ik_step, n_iter=N_ITER, report=False),
-                   static_argnames="momentum")
+    lim = _commit(jnp.asarray(robot.theta_lim))
+    step = _step_quiet
     q_off, _ = step(mx, c, q0, tg, _commit(default_weights(1e-1)), theta_lim=lim, momentum=False)
     q_zero, _ = step(mx, c, q0, tg, _commit(default_weights(0.0)), theta_lim=lim)
     q_on, _ = step(mx, c, q0, tg, _commit(default_weights(1e-1)), theta_lim=lim)

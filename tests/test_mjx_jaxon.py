@@ -21,10 +21,25 @@ def _jaxon_batch(run_mjx_cases, cases, am, **kw):
                          height=1.2, **kw)
 
 
+BACKWARD_PHASES = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75)
+
+
 @pytest.fixture(scope="module")
-def jaxon(run_mjx_cases):
-    """The JAXON-like humanoid (127 kg, 1.88 m): one batch of four 13.6 s rollouts."""
-    return _jaxon_batch(run_mjx_cases, [c[:4] for c in JAXON_CASES], [c[4] for c in JAXON_CASES])
+def jaxon_all(run_mjx_cases):
+    """Every JAXON rollout of the file in one batch of 13.6 s rollouts (one compile, ~1 min
+    on a 2-core CPU, instead of one per batch): JAXON_CASES, then the paper's 500 N x 0.1 s
+    push backwards on the chest at 8 phases of the first right single support (1.0-1.96
+    s), AM on (8) and off (8)."""
+    onsets = [1.0 + 0.96 * ph for ph in BACKWARD_PHASES]
+    back = [(0.0, 500.0, 180.0, t) for t in onsets] * 2
+    am = [c[4] for c in JAXON_CASES] + [1.0] * len(onsets) + [0.0] * len(onsets)
+    return _jaxon_batch(run_mjx_cases, [c[:4] for c in JAXON_CASES] + back, am)
+
+
+@pytest.fixture(scope="module")
+def jaxon(jaxon_all):
+    """The four rollouts of JAXON_CASES (127 kg, 1.88 m)."""
+    return {k: v[:len(JAXON_CASES)] for k, v in jaxon_all.items()}
 
 
 def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):
@@ -38,17 +53,10 @@ def test_jaxon_walks_on_the_spot_and_forward_two_metres(jaxon):
     assert abs(r["forward_distance"][0]) < 0.05 and r["forward_distance"][1] >= 2.0
 
 
-BACKWARD_PHASES = (0.05, 0.15, 0.25, 0.35, 0.45, 0.55, 0.65, 0.75)
-
-
 @pytest.fixture(scope="module")
-def jaxon_backward(run_mjx_cases):
-    """The paper's 500 N x 0.1 s push backwards on JAXON's chest at 8 phases of the first
-    right single support (1.0-1.96 s), AM on (first 8) and off (last 8), 8 s rollouts."""
-    onsets = [1.0 + 0.96 * ph for ph in BACKWARD_PHASES]
-    cases = [(0.0, 500.0, 180.0, t) for t in onsets] * 2
-    am = [1.0] * len(onsets) + [0.0] * len(onsets)
-    return _jaxon_batch(run_mjx_cases, cases, am, duration=8.0)
+def jaxon_backward(jaxon_all):
+    """The 16 backward rollouts: AM on (first 8) and off (last 8)."""
+    return {k: v[len(JAXON_CASES):] for k, v in jaxon_all.items()}
 
 
 def test_jaxon_500n_backward_survived_with_am_and_fewer_without(jaxon_backward):
@@ -57,10 +65,12 @@ def test_jaxon_500n_backward_survived_with_am_and_fewer_without(jaxon_backward):
     than without it, and the strategy is used where it survives (none without it).
 
     The paper's stronger claim, strictly more survived with AM, is not met (issue 18): on
-    the 2-core development CPU at 52870f1 both give [0 1 1 1 1 1 1 0]. The phase-0.05 push
-    with AM on falls after a touchdown 0.47 s before the plan (the first step shortened to
-    T_min right after lift-off); on the CI machine at 9ff23b9 it survived. Outcomes this
-    close to the edge turn on float32 rounding, which differs between CPUs."""
+    the 2-core development CPU at 52870f1 both gave [0 1 1 1 1 1 1 0] (8 s rollouts in a
+    batch of their own). The phase-0.05 push with AM on fell after a touchdown 0.47 s
+    before the plan (the first step shortened to T_min right after lift-off); on the CI
+    machine at 9ff23b9 it survived, and in this file's 20-rollout batch of 13.6 s it
+    survives (AM on [1 1 1 1 1 1 1 0], off [0 1 1 1 1 1 1 0] on 2026-12-20). Outcomes this
+    close to the edge turn on float32 rounding, which differs between CPUs and batches."""
     r = jaxon_backward
     ok = ~(r["fell"].astype(bool) | r["diverged"].astype(bool))
     on, off = ok[:8], ok[8:]

@@ -26,10 +26,55 @@ impulse = {{values = [0.0, 10.0]}}
 """
 
 
-def test_default_is_jax():
+def test_spec_default_is_auto_and_resolves_to_a_backend_that_runs_here():
     spec = sweep.load_spec(SPEC.format(extra=""))
+    assert physics.SPEC_DEFAULT == "auto" and physics.DEFAULT == "jax"
+    expect = "warp" if physics.resolve("auto") == "warp" else "jax"
+    assert spec.config.physics == expect
+    if physics.warp_missing() is not None:  # (here: a CPU, or no warp-lang)
+        assert spec.config.physics == "jax"
+    # the results name the backend that ran
+    from capjax.results import provenance
+    assert provenance(spec, {})["physics"] == spec.config.physics
+
+
+class _Dev:
+    def __init__(self, platform):
+        self.platform = platform
+
+
+@pytest.mark.parametrize("gpus, errors, terrain, missing, expect", [
+    (1, False, False, None, "warp"),
+    (2, False, False, None, "jax"),      # (Warp's FFI call is not sharded)
+    (1, True, False, None, "jax"),       # model / sensing errors batch the model
+    (1, False, True, None, "jax"),       # so does the terrain step
+    (1, False, False, "no warp-lang", "jax"),
+    (0, False, False, None, "jax"),
+])
+def test_auto_picks_warp_only_where_it_runs_and_serves(monkeypatch, gpus, errors, terrain,
+                                                       missing, expect):
+    import jax
+    monkeypatch.setattr(physics, "warp_missing", lambda: missing)
+    monkeypatch.setattr(jax, "devices", lambda *a: [_Dev("gpu")] * gpus or [_Dev("cpu")])
+    assert physics.resolve("auto", errors=errors, terrain=terrain) == expect
+    # named backends are kept as given (checked where the plant is built)
+    assert physics.resolve("jax", errors=errors) == "jax"
+    assert physics.resolve("warp") == "warp"
+
+
+def test_auto_with_model_errors_in_a_spec_is_jax(monkeypatch):
+    import jax
+    monkeypatch.setattr(physics, "warp_missing", lambda: None)
+    monkeypatch.setattr(jax, "devices", lambda *a: [_Dev("gpu")])
+    assert sweep.load_spec(SPEC.format(extra="")).config.physics == "warp"
+    spec = sweep.load_spec(SPEC.format(extra="") + "[model]\nmass_scale = 1.1\n")
     assert spec.config.physics == "jax"
-    assert physics.DEFAULT == "jax"
+
+
+def test_resolve_names_the_field():
+    with pytest.raises(ConfigError, match=r"simulation\.physics = 'gpu' must be one of "
+                                          r"\['jax', 'warp', 'auto'\]"):
+        physics.resolve("gpu")
 
 
 @pytest.mark.parametrize("value", ['"bullet"', "1", '""'])
@@ -60,11 +105,14 @@ def test_jax_loop_step_is_mjx_step():
     from capjax._mjx import mjx
     plant = sweep.mjx_plant("chidori")
     assert plant.physics == "jax"
+    # (the same program op for op: traced, not compiled, which would cost ~40 s here)
     with jax.enable_x64(False):
-        a = jax.jit(plant.physics_step)(plant.d0)
-        b = jax.jit(lambda d: mjx.step(plant.mx, d))(plant.d0)
-    np.testing.assert_array_equal(np.asarray(a.qpos), np.asarray(b.qpos))
-    np.testing.assert_array_equal(np.asarray(a.qvel), np.asarray(b.qvel))
+        a = jax.make_jaxpr(plant.physics_step)(plant.d0)
+        b = jax.make_jaxpr(lambda d: mjx.step(plant.mx, d))(plant.d0)
+    assert len(a.eqns) > 100 and str(a) == str(b)
+    assert len(a.consts) == len(b.consts)  # (and the same model in it)
+    for x, y in zip(a.consts, b.consts):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
 @pytest.mark.skipif(physics.warp_missing() is not None,

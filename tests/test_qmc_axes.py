@@ -52,3 +52,37 @@ def test_uniform_draws_are_not_stratified_and_bad_methods_are_errors():
     text = SPEC.replace('"M"', '"sobol"', 1).replace('"M"', '"lhs"')
     with pytest.raises(ConfigError, match="give them the same random.method"):
         load_spec(text)
+
+
+GIVEN = """
+plant = "lipm"
+[push]
+magnitude = 100.0
+[axes]
+direction = {values = [0.0, 90.0]}
+t_min = {samples = [0.5, 0.6, 0.5]}
+"stride_limits.forward" = {samples = [0.3, 0.3, 0.25]}
+"""
+
+
+def test_a_design_given_point_by_point_is_zipped_into_samples():
+    g = load_spec(GIVEN).grid()
+    assert g.dims == ("direction", "sample") and g.shape == (2, 3)
+    p, _ = g.inputs(np.arange(g.n_cells))
+    # C order: direction outer, sample inner; the samples' values repeat as given
+    np.testing.assert_allclose(p.t_min, [0.5, 0.6, 0.5] * 2)
+    np.testing.assert_allclose(p.stride_limits.forward, [0.3, 0.3, 0.25] * 2)
+    assert g.coords()["t_min"][2]["sampling"] == "given samples"
+    # zipped with drawn axes of the same length, in one sample dimension
+    s = load_spec(GIVEN + 't_max = {random = {low = 1.5, high = 2.0}, num = 3}\n')
+    assert s.grid().shape == (2, 3)
+
+
+@pytest.mark.parametrize("design, needle", [
+    ("[0.3, 0.25]", r"must have the same num \(or number of samples\)"),
+    ("[]", r"axes.stride_limits.forward: empty design"),
+    ('[0.3, "x", 0.25]', r"axes.stride_limits.forward.samples\[1\]"),
+])
+def test_bad_given_samples_are_errors_naming_the_axis(design, needle):
+    with pytest.raises(ConfigError, match=needle):
+        load_spec(GIVEN.replace("[0.3, 0.3, 0.25]", design))

@@ -1,12 +1,14 @@
 """Full-body (MJX) sweeps: spec handling, and a tiny sweep end to end through the CLI.
 
 The end-to-end test compiles one batch of 2 full-body rollouts of 2 s (chidori; about a
-minute on a 2-core CPU) and runs the 4-cell sweep in 2 chunks (interrupted after the
+minute on a 2-core CPU; ``capjax bench``'s closed loop at batch 2 reuses it, hence its
+test here) and runs the 4-cell sweep in 2 chunks (interrupted after the
 first, then resumed) and a 3-iteration bisection on that same executable. The rollouts
 run in float32 although the test session has x64 on (the sweep switches it off itself).
 """
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -160,3 +162,37 @@ def test_tiny_mjx_sweep_end_to_end(tmp_path, capsys):
     m = bd["max_impulse"].squeeze(drop=True)
     assert m.dims == ("direction",) and not bd["falls_at_low"].any()
     assert np.all((m.values >= 0.0) & (m.values < 60.0))
+
+
+def _num(s):
+    return float(s.replace(",", ""))
+
+
+@pytest.mark.slow
+def test_bench_all_prints_every_figure(capsys):
+    """``capjax bench`` end to end on the CPU at a tiny size (its other tests:
+    tests/test_bench.py): every figure is printed, the numbers positive and finite."""
+    # batch 2 of 2 s rollouts: the executable of the sweep above (chunk 2, 2 s), shared
+    # through the sweep's compile cache by whichever test runs first (in this file, so that
+    # both run in one pytest worker), and by the timed sweep here
+    argv = ["bench", "--batches", "2", "fit", "--duration", "2.0", "--repeats", "1",
+            "--c-batch", "4", "--sweep-cells", "2", "--sweep-duration", "2.0"]
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    assert "device: cpu" in out and "mujoco-mjx" in out
+    m = re.search(r"C MuJoCo bare physics .*: ([\d,]+) steps/s", out)
+    assert m and _num(m.group(1)) > 0
+    row = re.search(r"^\s+2\s+jax\s+([\d,]+)\s+([\d.]+)\s+([\d,]+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+"
+                    r"([\d.]+)\s*$", out, re.M)
+    assert row, out
+    bare, _, loop, _, ratio, over_c, kib = (_num(g) for g in row.groups())
+    assert bare > 0 and loop > 0 and kib > 0
+    assert ratio == pytest.approx(loop / bare, rel=0.02, abs=0.01)
+    assert "fit" in out  # the memory-fit row (skipped on a CPU: memory unknown)
+    assert re.search(r"LIPM plant: .*\n.*\n\s+2\s+[\d.]+\s+[\d.]+\s+[\d,]+\s+[\d.]+", out)
+    sw = re.search(r"full-body sweep of 2 pushes .*wall ([\d.]+) s = plant setup ([\d.]+) s \+ "
+                   r"compile ([\d.]+) s \+ run ([\d.]+) s \(([\d.,]+) cells/s\); chunk 2 cells", out)
+    assert sw, out
+    wall, setup, comp, run, rate = (_num(g) for g in sw.groups())
+    assert wall >= run > 0 and rate > 0
+    assert comp < 5.0  # the closed-loop benchmark's executable was reused (no compilation)

@@ -72,9 +72,11 @@ mass, COG height, sole, posture limit, ``t_min = 0.8`` s, foot width) with the s
 the other :class:`capjax.plants.mjx.MjxConfig` fields; ``dt``, if given, must equal the
 robot's physics step (2 ms); it always runs in float32. Each robot's stabiliser settings
 come from its spec's ``[loop]`` table (robots/README.md). ``physics`` picks the physics
-backend (:mod:`capjax.physics`): ``"jax"`` (default; MJX's JAX implementation, any device,
-the one gradients need) or ``"warp"`` (MJX's MuJoCo Warp implementation: an NVIDIA GPU and
-warp-lang, ``pip install 'mujoco-mjx[warp]'``; one device). Warp results agree with JAX's
+backend (:mod:`capjax.physics`): ``"auto"`` (default: :func:`capjax.physics.resolve`,
+Warp on one NVIDIA GPU with warp-lang for specs without model/sensing errors or terrain,
+else JAX), ``"jax"`` (MJX's JAX implementation, any device, the one gradients need) or
+``"warp"`` (MJX's MuJoCo Warp implementation: an NVIDIA GPU and warp-lang,
+``pip install 'mujoco-mjx[warp]'``; one device). Warp results agree with JAX's
 to float32 noise over a rollout, not bit for bit: a cell replayed with the other backend
 (``capjax render`` replays with JAX) can land on the other side of a boundary.
 
@@ -103,7 +105,10 @@ what it believes). Delays are static loop settings: ``[simulation] sensing_delay
 
 Random axes may be quasi-random: ``random = {low, high, method = "sobol"}`` (scrambled
 Sobol points) or ``"lhs"`` (Latin hypercube), drawn jointly for all the random axes of the
-table (which must then share the method) with ``scipy.stats.qmc``, seeded by ``seed``.
+table (which must then share the method) with ``scipy.stats.qmc``, seeded by ``seed``. A
+design of one's own is given point by point: ``{samples = [...]}`` on each of its axes
+(equal lengths, values may repeat) joins the same ``sample`` dimension; e.g. one error at a
+time over many errors in one compiled batch (``studies/robustness.py --gpu``).
 
 Execution (:func:`run_sweep`): the grid is flattened to cells and cut into fixed-size
 chunks (a multiple of the device count), every chunk runs the same jitted, sharded batch

@@ -99,8 +99,8 @@ def strategies_for(name: str, base: Strategies | None = None) -> Strategies:
 class Axis:
     """One sweep axis. ``values`` are in spec-file units (deg for direction).
 
-    kind: "push", "param" or "strategy". random: drawn uniformly (joins the ``sample``
-    dimension). An axis given as ``{start, stop, num}`` or ``{random, num}`` is lazy: its
+    kind: "push", "param" or "strategy". random: a design axis (drawn, or given point by
+    point as ``{samples = [...]}``), joining the ``sample`` dimension. An axis given as ``{start, stop, num}`` or ``{random, num}`` is lazy: its
     size and bounds are known at once, its values are computed only where cells need
     them (so a spec of 10^9 cells can be checked and refused without building them).
     """
@@ -207,14 +207,24 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
                               f"{{start, stop, num}} or {{random = {{low, high}}, num}}")
     keys = set(d)
     forms = {"values": {"values"}, "range": {"start", "stop", "num"},
-             "random": {"random", "num"}}
+             "random": {"random", "num"}, "samples": {"samples"}}
     form = next((f for f, k in forms.items() if keys == k), None)
     if form is None:
         raise ConfigError(f"{w} has keys {sorted(keys)}: expected exactly one of "
-                          f"{{values}}, {{start, stop, num}} or {{random, num}}")
+                          f"{{values}}, {{start, stop, num}}, {{random, num}} or {{samples}}")
     categorical = name in _CATEGORICAL
     if categorical and form != "values":
         raise ConfigError(f"{w}: a {name!r} axis takes {{values = [...]}} only")
+    if form == "samples":
+        # A design given point by point (zipped with the other sample axes into the
+        # ``sample`` dimension, as random ones are): values may repeat.
+        vals = d["samples"]
+        if not isinstance(vals, (list, tuple)) or len(vals) == 0:
+            raise ConfigError(f"{w}: empty design (samples = {vals!r}): need at least one value")
+        if name == "step":
+            raise ConfigError(f"{w}: a 'step' axis takes {{values = [...]}} (integers)")
+        values = tuple(_num(f"{w}.samples[{i}]", v) for i, v in enumerate(vals))
+        return Axis(full, values, kind, units, random=True, sampling="given")
     if form == "values":
         vals = d["values"]
         if not isinstance(vals, (list, tuple)) or len(vals) == 0:
@@ -263,9 +273,10 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
         raise ConfigError(f"{w}.random must be a table {{low, high}} or {{low, high, method}}, "
                           f"got {r!r}")
     method = r.get("method", "uniform")
-    if method not in SAMPLINGS:
+    drawn = {k: v for k, v in SAMPLINGS.items() if k != "given"}
+    if method not in drawn:
         raise ConfigError(f"{w}.random.method = {method!r} is unknown: allowed methods are "
-                          f"{_fmt_allowed(SAMPLINGS)}")
+                          f"{_fmt_allowed(drawn)}")
     lo, hi = _num(f"{w}.random.low", r["low"]), _num(f"{w}.random.high", r["high"])
     if not hi > lo:
         raise ConfigError(f"{w}: empty range (random.low = {lo:g} >= random.high = {hi:g})")
@@ -280,7 +291,7 @@ def _parse_axis(name: str, d: Any, rng: np.random.Generator, where: str) -> Axis
 #: How a random axis is drawn: independent uniform draws, or one joint quasi-random design
 #: of all the random axes of a table (scipy.stats.qmc, scrambled with the spec's seed).
 SAMPLINGS = {"uniform": "uniform random", "sobol": "scrambled Sobol sequence",
-             "lhs": "Latin hypercube"}
+             "lhs": "Latin hypercube", "given": "given samples"}
 #: Most samples of a quasi-random design (its points are built at once).
 MAX_QMC_SAMPLES = 10_000_000
 
@@ -288,14 +299,16 @@ MAX_QMC_SAMPLES = 10_000_000
 def _quasi_random(axes: tuple[Axis, ...], seed: int, where: str) -> tuple[Axis, ...]:
     """The random axes with a ``method`` other than uniform drawn as one joint design
     (each axis a column, scaled to its [low, high))."""
-    qmc_axes = [a for a in axes if a.random and a.sampling != "uniform"]
+    # (given samples are a design of their own: they zip with any)
+    drawn = [a for a in axes if a.random and a.sampling != "given"]
+    qmc_axes = [a for a in drawn if a.sampling != "uniform"]
     if not qmc_axes:
         return axes
-    methods = {a.sampling for a in axes if a.random}
+    methods = {a.sampling for a in drawn}
     if len(methods) > 1:
         raise ConfigError(f"[{where}]: the random axes share one 'sample' dimension and one "
                           f"design: give them the same random.method, got "
-                          f"{ {a.name: a.sampling for a in axes if a.random} }")
+                          f"{ {a.name: a.sampling for a in drawn} }")
     num = len(qmc_axes[0])
     if num > MAX_QMC_SAMPLES:
         raise ConfigError(f"[{where}]: a {qmc_axes[0].sampling} design of {num} samples is "
@@ -353,8 +366,8 @@ def _parse_axes(table: Any, rng, where: str, seed: int = 0) -> tuple[Axis, ...]:
         raise ConfigError(f"[{where}]: axis 'am_inertia' excludes 'am_inertia.N' axes")
     nums = {a.name: len(a) for a in axes if a.random}
     if len(set(nums.values())) > 1:
-        raise ConfigError(f"[{where}]: random axes share one 'sample' dimension and must "
-                          f"have the same num, got {nums}")
+        raise ConfigError(f"[{where}]: random and sample axes share one 'sample' dimension "
+                          f"and must have the same num (or number of samples), got {nums}")
     axes = _quasi_random(axes, seed, where)
     for a in axes:
         _check_axis_range(a, where)

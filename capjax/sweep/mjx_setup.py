@@ -26,14 +26,15 @@ class MjxSweepConfig:
     mjx: Any
     timestep: float
     solver: Any = None  # capjax.robots.SolverSettings; None: the robot's defaults
-    physics: str = "jax"  # capjax.physics.BACKENDS: MJX's JAX or Warp implementation
+    physics: str = "jax"  # capjax.physics.BACKENDS (a spec's "auto": capjax.physics.resolve)
     terrain: bool = False  # the terrain step in the model (capjax.robots.with_step)
 
     def __post_init__(self):
         from capjax import physics as physics_lib
-        if self.physics not in physics_lib.BACKENDS:  # (whether it runs here: mjx_plant)
+        # (whether it runs here: mjx_plant; "auto" until load_spec resolves it)
+        if self.physics not in (*physics_lib.BACKENDS, "auto"):
             raise ConfigError(f"simulation.physics = {self.physics!r} must be one of "
-                              f"{list(physics_lib.BACKENDS)}")
+                              f"{[*physics_lib.BACKENDS, 'auto']}")
         # Settings left to the robot (None) are filled in here, so that equal settings
         # are one cache key however they were given, and results record the values used.
         object.__setattr__(self, "mjx", self.mjx.for_robot(_robot_model(self.robot)))
@@ -114,10 +115,11 @@ def _mjx_setup(robot: str, table):
                   if f.name not in ("record_trajectory", "am_probe")}
     allowed = ("dt", "dtype", "fall_distance", "physics") + tuple(cfg_fields)
     sim = dict(_check_keys("simulation", table, allowed))
-    physics = sim.pop("physics", "jax")
+    from capjax import physics as physics_lib
+    physics = sim.pop("physics", physics_lib.SPEC_DEFAULT)
     if not isinstance(physics, str):
-        raise ConfigError(f"simulation.physics = {physics!r} must be a string: \"jax\" "
-                          f"(default) or \"warp\"")
+        raise ConfigError(f"simulation.physics = {physics!r} must be a string: \"auto\" "
+                          f"(default), \"jax\" or \"warp\"")
     r = _robot_model(robot)
     ts = float(r.mj_model.opt.timestep)
     if "fall_distance" in sim:

@@ -515,6 +515,11 @@ def _build_spec(raw: dict) -> SweepSpec:
             a.name == "model.step_height"
             for a in (*axes, *(boundary.axes if boundary else ())))):
         config = dataclasses.replace(config, terrain=True)
+    if plant == "mjx" and config.physics == "auto":
+        # (the backend is fixed here, so that results name the one that ran)
+        from capjax import physics as physics_lib
+        config = dataclasses.replace(config, physics=physics_lib.resolve(
+            "auto", errors=bool(errs), terrain=config.terrain))
     spec = SweepSpec(name=name, description=str(raw.get("description", "")), robot=robot,
                      plant=plant, seed=seed, config=config, gait=gait, params=params,
                      push=push, axes=axes, boundary=boundary, raw=raw, model=model,
