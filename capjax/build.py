@@ -44,8 +44,15 @@ def _git_revision() -> str:
 
 def study_hash(spec) -> str:
     """The identity of a study: a hash of its canonical spec (key order and layout of the
-    file do not matter, every value does)."""
-    return hashlib.sha256(spec.to_json().encode()).hexdigest()[:16]
+    file do not matter, every value does). A full-body spec resolved to a physics backend
+    other than ``"jax"`` (a GPU's ``"auto"``: :func:`capjax.physics.resolve`) is a study of
+    its own, so that its chunks are not resumed by the other backend (float32 results of
+    the two differ at boundary cells)."""
+    text = spec.to_json()
+    physics = getattr(spec.config, "physics", "jax")
+    if physics != "jax":
+        text += f"|physics={physics}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _code_hash() -> str:

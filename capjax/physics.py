@@ -70,9 +70,9 @@ def resolve(physics: str, *, errors: bool = False, terrain: bool = False,
     here), and a spec without model or sensing errors (``errors``) or a terrain step
     (``terrain``), which batch the model and need MJX's JAX implementation. Anywhere else it
     is ``"jax"``. Measured on an H200 (studies/README, "MuJoCo Warp physics"): the closed
-    loop 2.2x faster on Warp, a fresh 10,000-push sweep 21.8 s against 45.8 s, and the
-    default study's outcomes alike (202 / 201 of 256 recovered). ``"jax"`` and ``"warp"``
-    are returned as given (checked where the plant is built)."""
+    loop 2.2x faster on Warp, a fresh 10,000-push sweep 28.3 s against 54.9 s, and the
+    default study's outcomes those of a CPU (202 of 256 recovered). ``"jax"`` and
+    ``"warp"`` are returned as given (checked where the plant is built)."""
     if physics not in (*BACKENDS, "auto"):
         raise ConfigError(f"{field} = {physics!r} must be one of {[*BACKENDS, 'auto']}")
     if physics != "auto":

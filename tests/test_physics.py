@@ -66,9 +66,15 @@ def test_auto_with_model_errors_in_a_spec_is_jax(monkeypatch):
     import jax
     monkeypatch.setattr(physics, "warp_missing", lambda: None)
     monkeypatch.setattr(jax, "devices", lambda *a: [_Dev("gpu")])
-    assert sweep.load_spec(SPEC.format(extra="")).config.physics == "warp"
+    warp = sweep.load_spec(SPEC.format(extra=""))
+    assert warp.config.physics == "warp"
     spec = sweep.load_spec(SPEC.format(extra="") + "[model]\nmass_scale = 1.1\n")
     assert spec.config.physics == "jax"
+    # the same spec text on another backend is another study (not resumed by the other)
+    monkeypatch.setattr(physics, "warp_missing", lambda: "no GPU")
+    here = sweep.load_spec(SPEC.format(extra=""))
+    assert here.config.physics == "jax" and here.to_json() == warp.to_json()
+    assert sweep.study_hash(here) != sweep.study_hash(warp)
 
 
 def test_resolve_names_the_field():

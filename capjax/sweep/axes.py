@@ -100,9 +100,10 @@ class Axis:
     """One sweep axis. ``values`` are in spec-file units (deg for direction).
 
     kind: "push", "param" or "strategy". random: a design axis (drawn, or given point by
-    point as ``{samples = [...]}``), joining the ``sample`` dimension. An axis given as ``{start, stop, num}`` or ``{random, num}`` is lazy: its
-    size and bounds are known at once, its values are computed only where cells need
-    them (so a spec of 10^9 cells can be checked and refused without building them).
+    point as ``{samples = [...]}``), joining the ``sample`` dimension. An axis given as
+    ``{start, stop, num}`` or ``{random, num}`` is lazy: its size and bounds are known at
+    once, its values are computed only where cells need them (so a spec of 10^9 cells can
+    be checked and refused without building them).
     """
 
     name: str
