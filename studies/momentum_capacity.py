@@ -29,6 +29,18 @@ import argparse
 import numpy as np
 
 
+def _angmom(m, d, root: int, qpos, dofs) -> np.ndarray:
+    """(3,) centroidal angular momentum (N m s) at ``qpos`` with unit velocity on ``dofs``
+    (the rest at rest): C MuJoCo's ``subtree_angmom`` of the root body."""
+    import mujoco
+    d.qpos[:] = qpos
+    d.qvel[:] = 0.0
+    d.qvel[list(dofs)] = 1.0
+    mujoco.mj_forward(m, d)
+    mujoco.mj_subtreeVel(m, d)
+    return np.array(d.subtree_angmom[root])
+
+
 def capacity(robot_name: str, axis: int = 1):
     """``[(joint, L per rad/s (3,), capacity to the lower / upper limit (N m s^2))]``
     and the whole body's centroidal inertia about ``axis`` (kg m^2)."""
@@ -43,22 +55,14 @@ def capacity(robot_name: str, axis: int = 1):
     for j in range(m.njnt):
         if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_HINGE:
             continue
-        d.qpos[:] = r.qpos0
-        d.qvel[:] = 0.0
-        d.qvel[m.jnt_dofadr[j]] = 1.0
-        mujoco.mj_forward(m, d)
-        mujoco.mj_subtreeVel(m, d)
-        a = np.array(d.subtree_angmom[root])
+        a = _angmom(m, d, root, r.qpos0, [m.jnt_dofadr[j]])
         q0 = float(r.qpos0[m.jnt_qposadr[j]])
         lo, hi = (float(x) for x in m.jnt_range[j])
         rows.append((mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, j), a,
                      abs(a[axis]) * (q0 - lo), abs(a[axis]) * (hi - q0)))
-    d.qpos[:] = r.qpos0
-    d.qvel[:] = 0.0
-    d.qvel[3 + axis] = 1.0  # (the free root's angular velocity: the rigid whole body)
-    mujoco.mj_forward(m, d)
-    mujoco.mj_subtreeVel(m, d)
-    return rows, float(d.subtree_angmom[root][axis]), float(r.theta_lim)
+    # (the free root's angular velocity: the rigid whole body)
+    inertia = float(_angmom(m, d, root, r.qpos0, [3 + axis])[axis])
+    return rows, inertia, float(r.theta_lim)
 
 
 def arm_elevation(robot_name: str = "jaxon",
@@ -74,14 +78,9 @@ def arm_elevation(robot_name: str = "jaxon",
     js = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{s}_shoulder_pitch") for s in "lr"]
     out = []
     for ang in angles:
-        d.qpos[:] = r.qpos0
-        d.qvel[:] = 0.0
-        for j in js:
-            d.qpos[m.jnt_qposadr[j]] = ang
-            d.qvel[m.jnt_dofadr[j]] = 1.0
-        mujoco.mj_forward(m, d)
-        mujoco.mj_subtreeVel(m, d)
-        out.append((float(ang), float(d.subtree_angmom[root][1])))
+        q = np.array(r.qpos0)
+        q[[m.jnt_qposadr[j] for j in js]] = ang
+        out.append((float(ang), float(_angmom(m, d, root, q, [m.jnt_dofadr[j] for j in js])[1])))
     return out
 
 

@@ -128,7 +128,7 @@ def design(errors) -> tuple[dict, dict]:
     cols = {n: [errors[n][0]] for n in names}
     rows = {}
     for n in names:
-        nominal, levels = errors[n]
+        _, levels = errors[n]
         rows[n] = [0]
         for v in levels:
             rows[n].append(len(cols[n]))
@@ -149,9 +149,10 @@ def run(errors, directions, tol, progress=True):
     together = batched(errors)
     if together:
         t0 = time.perf_counter()
-        raw = spec_for(base, next(iter(together)), [0.0], directions, tol)
+        raw = copy.deepcopy(base)
         axes, rows = design(together)
-        raw["boundary"]["axes"] = {"direction": {"values": list(directions)}, **axes}
+        raw["boundary"].update(tol=tol, axes={"direction": {"values": list(directions)},
+                                              **axes})
         raw["name"] = "robustness_errors"
         ds = cj.run_boundary(cj.load_spec(raw), progress=progress)
         best_all = np.asarray(ds["max_impulse"].transpose("sample", "direction").values)

@@ -29,8 +29,7 @@ impulse = {{values = [0.0, 10.0]}}
 def test_spec_default_is_auto_and_resolves_to_a_backend_that_runs_here():
     spec = sweep.load_spec(SPEC.format(extra=""))
     assert physics.SPEC_DEFAULT == "auto" and physics.DEFAULT == "jax"
-    expect = "warp" if physics.resolve("auto") == "warp" else "jax"
-    assert spec.config.physics == expect
+    assert spec.config.physics == physics.resolve("auto")
     if physics.warp_missing() is not None:  # (here: a CPU, or no warp-lang)
         assert spec.config.physics == "jax"
     # the results name the backend that ran
