@@ -46,8 +46,11 @@ sweep them as parameter axes: that is the controller's model error), and its est
 computes the COM from the nominal MJCF masses and COM positions (a robot's COM estimate is
 its model applied to its encoders), so a torso COM offset or a mass error is a COM the
 controller does not see. Foot forces, contacts and the torso's attitude are measured on
-the simulated robot. Sensing and actuation delays (integer control ticks) are static
-settings of the loop: ``MjxConfig.sensing_delay`` and ``MjxConfig.actuation_delay``.
+the simulated robot. Sensing and actuation delays (integer control ticks) are
+``SensorNoise.delay`` and ``SensorNoise.actuation_delay``: batched like the noise (no
+recompile per value), in delay lines of a static length ``MjxConfig.delay_capacity`` (a
+sweep sets it to its largest delay); ``MjxConfig.sensing_delay`` / ``actuation_delay`` are
+fixed delays of the loop itself, added to them.
 """
 
 from __future__ import annotations
@@ -146,17 +149,34 @@ class SensorNoise:
     force: float = 0.0     # N, on each sole's measured normal force
     zmp: float = 0.0       # m, on each axis of the measured ZMP (the force sensors' COP)
     seed: float = 0.0      # an integer in [0, 2^31)
+    delay: float = 0.0     # control ticks (an integer) by which the estimate lags the robot
+    actuation_delay: float = 0.0  # control ticks (an integer) before a servo target acts
 
-    def validate(self) -> None:
+    def validate(self, capacity: int | None = None) -> None:
+        """ConfigError naming the field and its range; ``capacity``: the loop's delay
+        lines' length (``MjxConfig.delay_capacity``), the largest delay they hold."""
         for k, u in (("com", "m"), ("com_vel", "m/s"), ("force", "N"), ("zmp", "m")):
             _check("SensorNoise", k, getattr(self, k), 0.0, None, hint=f" {u} (a standard "
                    f"deviation)")
         _check("SensorNoise", "seed", self.seed, 0.0, 2.0 ** 31 - 1)
-        s = np.asarray(self.seed) if not isinstance(self.seed, jax.core.Tracer) else None
-        if s is not None and np.any(s != np.round(s)):
-            from capjax.errors import ConfigError
-            raise ConfigError(f"SensorNoise.seed = {float(np.ravel(s)[0]):g} must be an "
-                              f"integer")
+        for k in ("delay", "actuation_delay"):
+            hi = MAX_DELAY if capacity is None else capacity
+            _check("SensorNoise", k, getattr(self, k), 0.0, hi,
+                   hint=" control ticks" + ("" if capacity is None else
+                                             " (MjxConfig.delay_capacity, the delay lines' "
+                                             "length)"))
+        from capjax.errors import ConfigError
+        for k in ("seed", "delay", "actuation_delay"):
+            x = getattr(self, k)
+            s = np.asarray(x) if not isinstance(x, jax.core.Tracer) else None
+            if s is not None and np.any(s != np.round(s)):
+                bad = float(np.ravel(s)[np.argmax(np.ravel(s) != np.round(np.ravel(s)))])
+                raise ConfigError(f"SensorNoise.{k} = {bad:g} must be an integer"
+                                  + ("" if k == "seed" else " number of control ticks"))
+
+
+#: Longest delay (control ticks) of a delay line.
+MAX_DELAY = 100
 
 
 #: Field docs (units, meaning) for result coordinates and tables.
@@ -164,7 +184,8 @@ MODEL_UNITS = {f.name: ("m" if f.name in ("step_height", "step_margin")
                        or f.name.startswith("torso_com") else
                        "rad" if f.name.startswith("floor_") else "1")
                for f in dataclasses.fields(ModelError)}
-NOISE_UNITS = {"com": "m", "com_vel": "m/s", "force": "N", "zmp": "m", "seed": "1"}
+NOISE_UNITS = {"com": "m", "com_vel": "m/s", "force": "N", "zmp": "m", "seed": "1",
+               "delay": "tick", "actuation_delay": "tick"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -401,30 +422,51 @@ def _changes_com(err: ModelError):
 class SenseState:
     """Delay lines of the loop (oldest first; empty with no delay)."""
 
-    est: object        # Estimate with a leading (sensing_delay,) axis
-    ctrl: jax.Array    # (actuation_delay, nu) servo targets not yet applied
+    est: object        # Estimate with a leading (sensing_delay + delay_capacity,) axis
+    ctrl: jax.Array    # (actuation_delay + delay_capacity, nu) servo targets not yet applied
 
 
-def init_sense(e0, ctrl0, sensing_delay: int, actuation_delay: int) -> SenseState:
+def init_sense(e0, ctrl0, sensing_delay: int, actuation_delay: int,
+               capacity: int = 0) -> SenseState:
+    """Delay lines holding the fixed delays (static) and ``capacity`` ticks more for the
+    batched ones (``SensorNoise.delay`` / ``actuation_delay``), filled with the start
+    state's values."""
     rep = lambda x, k: jnp.repeat(jnp.asarray(x)[None], k, axis=0)  # noqa: E731
-    return SenseState(est=jax.tree_util.tree_map(lambda x: rep(x, sensing_delay), e0),
-                      ctrl=rep(ctrl0, actuation_delay))
+    return SenseState(est=jax.tree_util.tree_map(lambda x: rep(x, sensing_delay + capacity),
+                                                 e0),
+                      ctrl=rep(ctrl0, actuation_delay + capacity))
 
 
-def _shift(buf, new):
-    """(the oldest entry, the buffer with ``new`` appended); a length-0 buffer passes
-    ``new`` through."""
+def _shift(buf, new, capacity: int = 0, extra=None):
+    """(the entry due now, the buffer with ``new`` appended, its oldest entry dropped).
+
+    With ``capacity`` 0 the oldest entry is due (a length-0 buffer passes ``new``
+    through); otherwise the buffer's last ``capacity`` slots are a variable delay and the
+    entry ``extra`` (int, traced, clipped to [0, capacity]) ticks newer than the oldest
+    is due, so the delay is the buffer's length minus ``capacity - extra``."""
     if jax.tree_util.tree_leaves(buf)[0].shape[0] == 0:
         return new, buf
-    out = jax.tree_util.tree_map(lambda b: b[0], buf)
-    return out, jax.tree_util.tree_map(lambda b, x: jnp.concatenate([b[1:], x[None]]), buf, new)
+    if capacity == 0:
+        out = jax.tree_util.tree_map(lambda b: b[0], buf)
+        return out, jax.tree_util.tree_map(lambda b, x: jnp.concatenate([b[1:], x[None]]),
+                                           buf, new)
+    full = jax.tree_util.tree_map(lambda b, x: jnp.concatenate([b, x[None]]), buf, new)
+    rest = jax.tree_util.tree_map(lambda b: b[1:], full)
+    i = capacity - jnp.clip(jnp.round(extra).astype(jnp.int32), 0, capacity)
+    return jax.tree_util.tree_map(lambda b: jax.lax.dynamic_index_in_dim(b, i, 0, False),
+                                  full), rest
+
+
+def _extra(noise, field: str):
+    return jnp.zeros((), jnp.int32) if noise is None else getattr(noise, field)
 
 
 def sense(e_sim, d, state: SenseState, mx, ix: ModelIndex, err: ModelError | None,
-          noise: SensorNoise | None, tick, omega_, weight: float):
+          noise: SensorNoise | None, tick, omega_, weight: float, capacity: int = 0):
     """The estimate the controller reads at control tick ``tick`` (int): ``e_sim`` (the
     estimate of the simulated state) with the COM from the nominal model (under a mass or
-    COM error), the noise of ``noise`` and the delay of ``state``'s buffer.
+    COM error), the noise of ``noise`` and the delay of ``state``'s buffer (its fixed
+    part, plus ``noise.delay`` within ``capacity``: :func:`init_sense`).
     Returns (estimate, new state)."""
     e = e_sim
     if err is not None:
@@ -442,11 +484,12 @@ def sense(e_sim, d, state: SenseState, mx, ix: ModelIndex, err: ModelError | Non
                       contact=force > 0.05 * weight)
     if err is not None or noise is not None:
         e = e.replace(cp=e.com[:2] + e.com_vel[:2] / omega_)
-    e, est = _shift(state.est, e)
+    e, est = _shift(state.est, e, capacity, _extra(noise, "delay"))
     return e, state.replace(est=est)
 
 
-def delay_ctrl(ctrl, state: SenseState):
-    """(the servo targets to apply now, new state): ``ctrl`` after ``actuation_delay`` ticks."""
-    out, buf = _shift(state.ctrl, ctrl)
+def delay_ctrl(ctrl, state: SenseState, noise: SensorNoise | None = None, capacity: int = 0):
+    """(the servo targets to apply now, new state): ``ctrl`` after the fixed actuation
+    delay plus ``noise.actuation_delay`` ticks (within ``capacity``)."""
+    out, buf = _shift(state.ctrl, ctrl, capacity, _extra(noise, "actuation_delay"))
     return out, state.replace(ctrl=buf)

@@ -8,12 +8,17 @@
 # mujoco wheels) and runs this script:
 #   call 1: mkdir -p /tmp/parts && cp .whl/a/* /tmp/parts/
 #   call 2: bash studies/gpu_warp.sh [stage ...]     (default: bare loop)
+# Stages that run MJX's JAX physics only (robust, joint) need no warp-lang: one call
+# carrying .whl/b with NO_WARP=1 installs the mujoco wheels alone.
 # Logs go to $OUT (or ./gpu_out).
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
 export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 S=/tmp/site; B=.whl/b
-if [ ! -f $S/warp/bin/warp.so ]; then
+if [ -n "${NO_WARP:-}" ]; then
+  [ -d $S/mujoco ] || python3 -m pip install -q --no-index --no-deps --no-compile \
+    --no-cache-dir --upgrade --target $S $B/*.whl || exit 3
+elif [ ! -f $S/warp/bin/warp.so ]; then
   mkdir -p $S
   cat /tmp/parts/warp.so.xz.aa $B/warp.so.xz.ab > /tmp/w.xz || exit 3
   echo "$(cat $B/warp.so.xz.sha256)  /tmp/w.xz" | sha256sum -c || exit 3

@@ -6,9 +6,8 @@ value and at the error's levels (``robustness.toml`` is the base spec: CHIDORI, 
 pushes at mid right single support, 4 s rollouts). The model and sensing errors run
 together, as one design of ``{samples}`` axes (the nominal robot, then each error's levels
 with the others nominal): one bisection whose cells are all in flight at once, in the
-executable compiled once (errors are array inputs; on a GPU the whole design costs what
-one error alone did). A delay is a static setting and compiles its own, and the terrain
-step (``model.step_height``: a step up under the left foot's landing of the pushed step,
+executable compiled once (errors, the sensing and actuation delays among them, are array
+inputs; on a GPU the whole design costs what one error alone did). The terrain step (``model.step_height``: a step up under the left foot's landing of the pushed step,
 reaching 0.4 m beyond its sole, with the controller not told of it and, in the
 ``|step_known=1`` row, told) runs in the plant whose model carries the step (one more
 compile, shared by both rows).
@@ -49,8 +48,7 @@ HERE = Path(__file__).resolve().parent
 TERRAIN = {"step_margin": 0.4}
 
 #: error -> (nominal value, levels). Axis names are sweep axes (``axis|field=value``: with
-#: that fixed [model] field too); ``simulation.*`` names a static MjxConfig setting (one
-#: compile per value).
+#: that fixed [model] field too).
 CPU_ERRORS = {
     "model.mass_scale": (1.0, [0.8, 1.2]),
     "model.torso_com_x": (0.0, [-0.03, 0.03]),
@@ -58,6 +56,8 @@ CPU_ERRORS = {
     "model.kp_scale": (1.0, [0.7, 0.5]),
     "model.sole_scale": (1.0, [0.9, 0.8]),
     "sensing.com_vel": (0.0, [0.02, 0.05]),
+    "sensing.delay": (0, [3, 8]),
+    "sensing.actuation_delay": (0, [3, 8]),
     "model.step_height": (0.0, [0.02, 0.04]),
     "model.step_height|step_known=1": (0.0, [0.02, 0.04]),
 }
@@ -79,8 +79,8 @@ GPU_ERRORS = {
     "sensing.com_vel": (0.0, [0.01, 0.02, 0.05, 0.1, 0.15, 0.2]),
     "sensing.force": (0.0, [5.0, 10.0, 20.0, 50.0, 100.0, 200.0]),
     "sensing.zmp": (0.0, [0.002, 0.005, 0.01, 0.02, 0.03, 0.05]),
-    "simulation.sensing_delay": (0, [1, 2, 3, 5, 8, 12]),
-    "simulation.actuation_delay": (0, [1, 2, 3, 5, 8, 12]),
+    "sensing.delay": (0, [1, 2, 3, 5, 8, 12]),
+    "sensing.actuation_delay": (0, [1, 2, 3, 5, 8, 12]),
     "model.step_height": (0.0, [0.005, 0.01, 0.015, 0.02, 0.03, 0.04]),
     "model.step_height|step_known=1": (0.0, [0.005, 0.01, 0.015, 0.02, 0.03, 0.04]),
 }
@@ -96,16 +96,12 @@ def axis_of(name: str) -> tuple[str, dict]:
 
 
 def spec_for(base: dict, name: str, values, directions, tol) -> dict:
-    """The base spec's mapping with the error ``name`` at ``values`` (an axis), or one
-    static value (``simulation.*``: ``values`` is one number)."""
+    """The base spec's mapping with the error ``name`` at ``values`` (an axis)."""
     raw = copy.deepcopy(base)
     raw["boundary"]["tol"] = tol
     raw["boundary"]["axes"] = {"direction": {"values": list(directions)}}
     axis, fixed = axis_of(name)
-    if axis.startswith("simulation."):
-        raw.setdefault("simulation", {})[axis.split(".", 1)[1]] = values
-    else:
-        raw["boundary"]["axes"][axis] = {"values": list(values)}
+    raw["boundary"]["axes"][axis] = {"values": list(values)}
     if fixed:
         raw.setdefault("model", {}).update(fixed)
     raw["name"] = "robustness_" + "".join(c if c.isalnum() else "_" for c in name)
@@ -114,8 +110,7 @@ def spec_for(base: dict, name: str, values, directions, tol) -> dict:
 
 def batched(errors) -> dict:
     """The errors that one bisection can run together: ``model.*`` / ``sensing.*`` axes
-    without fixed [model] fields (the terrain rows need a plant of their own, delays are
-    static settings)."""
+    without fixed [model] fields (the terrain rows need a plant of their own)."""
     return {n: v for n, v in errors.items()
             if n.startswith(("model.", "sensing.")) and not axis_of(n)[1]}
 
@@ -142,7 +137,7 @@ def run(errors, directions, tol, progress=True):
 
     The errors of :func:`batched` run as one bisection of one design (one compiled chunk
     program, every cell in flight together: on a GPU the batch costs what one error's
-    does); delays and the terrain rows run one by one."""
+    does); the terrain rows run one by one."""
     import capjax as cj
     base = cj.load_spec(HERE / "robustness.toml").raw
     out, timing = {}, []
@@ -169,21 +164,11 @@ def run(errors, directions, tol, progress=True):
             continue
         values = [nominal, *levels]
         t0 = time.perf_counter()
-        if name.startswith("simulation."):
-            rows = []
-            for v in values:
-                ds = cj.run_boundary(cj.load_spec(spec_for(base, name, v, directions, tol)),
-                                     progress=progress)
-                rows.append(np.asarray(ds["max_impulse"].values))
-            best = np.stack(rows)
-            cells = len(values) * len(directions)
-        else:
-            ds = cj.run_boundary(cj.load_spec(spec_for(base, name, values, directions, tol)),
-                                 progress=progress)
-            # (dims: direction, then the error's axis)
-            best = np.asarray(ds["max_impulse"].transpose(axis_of(name)[0],
-                                                          "direction").values)
-            cells = best.size
+        ds = cj.run_boundary(cj.load_spec(spec_for(base, name, values, directions, tol)),
+                             progress=progress)
+        # (dims: direction, then the error's axis)
+        best = np.asarray(ds["max_impulse"].transpose(axis_of(name)[0], "direction").values)
+        cells = best.size
         dt = time.perf_counter() - t0
         timing.append((name, cells, dt))
         out[name] = (np.asarray(values, float), best)
@@ -235,7 +220,7 @@ def save(res, directions, tol, out: Path):
     return ds
 
 
-def figure(res, directions, out: Path):
+def figure(res, directions, out: Path, dpi: int = 120):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -260,7 +245,8 @@ def figure(res, directions, out: Path):
     axs[0, 0].legend(fontsize=8)
     fig.suptitle("CHIDORI, 0.1 s pushes at mid right support: each error alone")
     fig.tight_layout()
-    fig.savefig(out / "robustness.png", dpi=120)
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "robustness.png", dpi=dpi)
 
 
 def joint(num: int, out: Path, gpu: bool = False, progress=True):

@@ -132,6 +132,24 @@ def test_model_and_sensing_axes_build_the_cells_errors():
     np.testing.assert_allclose(model.friction_scale, 1.0)
 
 
+def test_delay_axes_are_batched_in_delay_lines_as_long_as_the_largest():
+    """``sensing.delay`` / ``sensing.actuation_delay`` axes are SensorNoise leaves (no
+    program per value); the spec sizes the loop's delay lines to the largest of them and
+    of the [sensing] table."""
+    from capjax.sweep import load_spec
+    text = SPEC.replace('"sensing.com" = {values = [0.0, 0.01]}',
+                        '"sensing.delay" = {values = [0, 2, 5]}')
+    s = load_spec(text + "[sensing]\nactuation_delay = 3\n")
+    assert s.config.mjx.delay_capacity == 5
+    g = s.grid()
+    _, noise = g.errors(np.arange(g.n_cells))
+    np.testing.assert_allclose(noise.delay, np.tile([0, 2, 5], 6))
+    np.testing.assert_allclose(noise.actuation_delay, 3)
+    assert load_spec(text.replace("[0, 2, 5]", "[0, 1]") + "[sensing]\nactuation_delay = 7\n"
+                     ).config.mjx.delay_capacity == 7
+    assert load_spec(SPEC).config.mjx.delay_capacity == 0  # (no delay: the old program)
+
+
 @pytest.mark.parametrize("edit, message", [
     (("[1.0, 1.2]", "[-0.5, 1.2]"), "ModelError.mass_scale = -0.5 must be finite and in (0, 10]"),
     (("model.mass_scale", "model.friction_scale"), None),
@@ -143,6 +161,13 @@ def test_model_and_sensing_axes_build_the_cells_errors():
     (("duration = 2.0", "duration = 2.0\nactuation_delay = -1"),
      "actuation_delay = -1 must be an integer number of control ticks in [0, 100]"),
     (('plant = "mjx"', 'plant = "lipm"'), "need plant = 'mjx'"),
+    (('"sensing.com" = {values = [0.0, 0.01]}', '"sensing.delay" = {values = [0, 1.5]}'),
+     "axes.sensing.delay = 1.5 must be an integer number of control ticks in [0, 100]"),
+    (('"sensing.com" = {values = [0.0, 0.01]}', '"sensing.delay" = {values = [1.5, 2]}'),
+     "SensorNoise.delay = 1.5 must be an integer number of control ticks"),
+    (('"sensing.com" = {values = [0.0, 0.01]}', '"sensing.actuation_delay" = {values = [101]}'),
+     "axes.sensing.actuation_delay = 101 must be an integer number of control ticks in "
+     "[0, 100]"),
 ])
 def test_bad_values_are_errors_naming_the_field(edit, message):
     from capjax.sweep import load_spec

@@ -198,8 +198,12 @@ class MjxConfig:
     (``studies/bench_am_cost.py``), not a strategy switch (``strategies`` is that).
     sensing_delay, actuation_delay: integer control ticks by which the controller's
     estimate lags the robot (every field of it) and the servo targets reach the servos
-    (ring buffers, filled with the start state's values; :mod:`capjax.perturb`, where
-    the robot's model errors and sensor noise are, batched).
+    (delay lines, filled with the start state's values; :mod:`capjax.perturb`, where
+    the robot's model errors and sensor noise are, batched). Fixed delays of the loop:
+    each value is a program of its own.
+    delay_capacity: control ticks more in each delay line for the batched delays
+    ``SensorNoise.delay`` / ``actuation_delay`` (added to the fixed ones; one program for
+    every value up to it; 0: none). A sweep sets it to its largest batched delay.
     """
 
     duration: float = 4.0
@@ -243,6 +247,7 @@ class MjxConfig:
     momentum_task: bool = True
     sensing_delay: int = 0
     actuation_delay: int = 0
+    delay_capacity: int = 0
 
     def __post_init__(self):
         import warnings
@@ -260,8 +265,8 @@ class MjxConfig:
             check_range("MjxConfig", k, getattr(self, k), lo, hi, unit=unit, relation=True,
                         as_written=True, **kw)
 
-        for k in ("sensing_delay", "actuation_delay"):
-            check(k, 0, 100, what="an integer number of control ticks")
+        for k in ("sensing_delay", "actuation_delay", "delay_capacity"):
+            check(k, 0, perturb.MAX_DELAY, what="an integer number of control ticks")
         for k in ("decimation", "ik_iterations", "scan_unroll"):
             check(k, 1, what="an integer")
         check("duration", 0.0, lo_open=True, unit="s")
@@ -532,9 +537,10 @@ class MjxPlant:
             params.validate(gait)
             validate_pushes(push)
             self._check_points(push)
-            for x in (model, noise):
-                if x is not None:
-                    x.validate()
+            if model is not None:
+                model.validate()
+            if noise is not None:
+                noise.validate(capacity=config.delay_capacity)
             if model is not None and self.physics != "jax":
                 raise ConfigError(f"model errors (ModelError) need physics = 'jax', not "
                                   f"{self.physics!r}: MuJoCo Warp's model is not batched here")
@@ -729,7 +735,8 @@ def estimate(config: MjxConfig, c: RolloutConsts, ls: LoopState) -> Sensed:
     d = ls.d
     e_sim = est_lib.estimate(c.mx_sim, d, c.est, c.layout, c.omega)
     e, sense = perturb.sense(e_sim, d, ls.sense, c.mx, c.model_index, c.model, c.noise,
-                             jnp.round(d.time / c.dt).astype(jnp.int32), c.omega, c.weight)
+                             jnp.round(d.time / c.dt).astype(jnp.int32), c.omega, c.weight,
+                             config.delay_capacity)
     l_meas = (ik_lib.centroidal_momentum(c.mx, d, c.ikc) if config.momentum_task
               else jnp.zeros(3, c.dtype))
     return Sensed(sim=e_sim, est=e, sense=sense, l_meas=l_meas)
@@ -1112,7 +1119,7 @@ def step_physics(config: MjxConfig, c: RolloutConsts, d, ctrl, xfrc, sense,
     perturb.StepState, where there is one)."""
     from capjax._mjx import mjx
     mx_sim = c.mx_sim if step is None else perturb.place_step(c.mx_sim, step, c.model_index)
-    ctrl_act, sense = perturb.delay_ctrl(ctrl, sense)
+    ctrl_act, sense = perturb.delay_ctrl(ctrl, sense, c.noise, config.delay_capacity)
     d = d.replace(ctrl=ctrl_act.astype(d.ctrl.dtype),
                   xfrc_applied=xfrc.astype(d.xfrc_applied.dtype))
 
@@ -1266,7 +1273,7 @@ def initial_carry(config: MjxConfig, c: RolloutConsts, d0, com_xy0):
                     contact_prev=jnp.ones(2, bool), t_contact_change=zero,
                     sense=perturb.init_sense(est_lib.estimate(c.mx, d0, c.est, c.layout, c.omega),
                                              d0.ctrl, config.sensing_delay,
-                                             config.actuation_delay),
+                                             config.actuation_delay, config.delay_capacity),
                     step=perturb.step_away(dtype) if c.model_index.step_geom >= 0 else None)
     return ls0, gs0, rec0
 

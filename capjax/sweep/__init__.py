@@ -100,8 +100,11 @@ when); a spec that asks for one runs in a plant whose model carries the box (its
 compiled program: the box's contact slots cost every physics step), any height in it.
 
 The controller's own model error is its ``[params]`` (``mass``, ``com_height``, ``sole``:
-what it believes). Delays are static loop settings: ``[simulation] sensing_delay`` and
-``actuation_delay`` (integer control ticks).
+what it believes). Delays, in integer control ticks, are ``[sensing] delay`` (the estimate
+lags the robot) and ``actuation_delay`` (a servo target acts later), axes like the noise
+(``sensing.delay = {values = [0, 2, 5]}``: one compiled program for all, with delay lines
+as long as the largest); ``[simulation] sensing_delay`` / ``actuation_delay`` are fixed
+delays of the loop, added to them (a program per value).
 
 Random axes may be quasi-random: ``random = {low, high, method = "sobol"}`` (scrambled
 Sobol points) or ``"lhs"`` (Latin hypercube), drawn jointly for all the random axes of the

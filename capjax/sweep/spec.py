@@ -460,7 +460,7 @@ def _build_spec(raw: dict) -> SweepSpec:
     params.validate(gait)
     pushes = _parse_push(raw.get("push") or {})
     push = pushes[0]
-    from capjax.perturb import ModelError, SensorNoise
+    from capjax.perturb import MAX_DELAY, ModelError, SensorNoise
     model = _override(ModelError(), raw.get("model") or {}, "model")
     sensing = _override(SensorNoise(), raw.get("sensing") or {}, "sensing")
     model.validate()
@@ -515,6 +515,21 @@ def _build_spec(raw: dict) -> SweepSpec:
             a.name == "model.step_height"
             for a in (*axes, *(boundary.axes if boundary else ())))):
         config = dataclasses.replace(config, terrain=True)
+    if plant == "mjx":
+        # The batched delays' lines are as long as the largest delay asked for (one
+        # program for every delay up to it).
+        delays = [(f"sensing.{k}", float(getattr(sensing, k)))
+                  for k in ("delay", "actuation_delay")]
+        for where, ax in (("axes", axes), ("boundary.axes", boundary.axes if boundary else ())):
+            delays += [(f"{where}.{a.name}", a.bounds[1]) for a in ax
+                       if a.name in ("sensing.delay", "sensing.actuation_delay")]
+        where, cap = max(delays, key=lambda x: x[1])
+        if cap > config.mjx.delay_capacity:
+            if not 0 <= cap <= MAX_DELAY or cap != round(cap):
+                raise ConfigError(f"{where} = {cap:g} must be an integer number of control "
+                                  f"ticks in [0, {MAX_DELAY}]")
+            config = dataclasses.replace(config, mjx=dataclasses.replace(
+                config.mjx, delay_capacity=int(round(cap))))
     if plant == "mjx" and config.physics == "auto":
         # (the backend is fixed here, so that results name the one that ran)
         from capjax import physics as physics_lib
