@@ -91,7 +91,10 @@ class MjxRecord(Record):
     support sole carries no load. Per step after the push onset the step in progress at
     the onset is the first, as ``shift_step1``. unsettled: see
     ``MjxConfig.settle_distance`` and :mod:`capjax.plants.mjx`'s docstring;
-    fall_motion_completed: joints within ``FALL_POSTURE_TOL`` of the fall posture."""
+    fall_motion_completed: joints within ``FALL_POSTURE_TOL`` of the fall posture at the end
+    and the torso tilted less than ``fall_tilt`` (a crouch that did not topple). t_touch
+    is recorded after a fall as well (a fall by tilt or COM height is declared before the
+    body reaches the floor)."""
 
     t_touch: jax.Array = _field("s", "first time a non-foot geom touched the floor (NaN: never)")
     detect_to_touch: jax.Array = _field("s", "t_touch - t_detect (NaN unless both happened)")
@@ -283,7 +286,10 @@ def update_mjx_record_fields(rec, cmd, *, live, fell_now, diverged_now, time, th
 
     return dict(
         base,
-        t_touch=jnp.where(live & fall_contact & jnp.isnan(rec.t_touch), time, rec.t_touch),
+        # (after the fall too: a fall by tilt or COM height comes before the body reaches
+        # the floor, and the impact is what the fall motion is for)
+        t_touch=jnp.where(~rec.diverged & fall_contact & jnp.isnan(rec.t_touch), time,
+                          rec.t_touch),
         detect_to_touch=rec.detect_to_touch,
         zmp_error=rec.zmp_error,
         slip=upd(rec.slip, jnp.maximum(rec.slip, slip)),

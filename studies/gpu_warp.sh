@@ -8,7 +8,7 @@
 # mujoco wheels) and runs this script:
 #   call 1: mkdir -p /tmp/parts && cp .whl/a/* /tmp/parts/
 #   call 2: bash studies/gpu_warp.sh [stage ...]     (default: bare loop)
-# Stages that run MJX's JAX physics only (robust, joint) need no warp-lang: one call
+# Stages that run MJX's JAX physics only (robust, joint, amcost) need no warp-lang: one call
 # carrying .whl/b with NO_WARP=1 installs the mujoco wheels alone.
 # Logs go to $OUT (or ./gpu_out).
 set -u
@@ -59,6 +59,10 @@ for stage in "${stages[@]}"; do
     run ${T_ROBUST:-590} python3 studies/robustness.py --gpu --out "$OUT/robustness" ${ROBUST_ONLY:+--only $ROBUST_ONLY} ;;
   joint)  # issue 24's joint Sobol study at GPU size
     run ${T_JOINT:-500} python3 studies/robustness.py --joint --gpu --num 1024 --out "$OUT/joint" ;;
+  amcost)  # issue 18: what the realised angular momentum costs the loop, bare MJX beside it
+    # shellcheck disable=SC2086
+    run ${T_AMCOST:-400} python3 studies/bench_am_cost.py --batches ${AMCOST_BATCHES:-1024 8192} \
+        --duration 0.5 --repeats 3 ;;
   parts)  # compile time per part of the closed loop
     run ${T_PARTS:-150} python3 studies/compile_parts.py --batch 16384 ;;
   esac

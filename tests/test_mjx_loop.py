@@ -68,8 +68,11 @@ def test_push_right_in_right_support_extends_step_time(records):
 
 def test_large_push_detected_before_touch_and_ends_in_fall_posture(records):
     r = {k: v[5] for k, v in records.items()}
-    assert r["detected"]
-    assert np.isnan(r["t_touch"]) or r["t_detect"] < r["t_touch"]
+    assert r["detected"] and r["fell"]
+    # the body reaches the floor after the detection; t_touch is recorded although the fall
+    # (torso tilt or COM height) was declared before the impact
+    assert np.isfinite(r["t_touch"]) and r["t_detect"] < r["t_fall"] <= r["t_touch"]
+    assert r["detect_to_touch"] == pytest.approx(r["t_touch"] - r["t_detect"])
     assert r["fall_posture_error"] < 0.3
 
 
