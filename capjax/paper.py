@@ -59,6 +59,11 @@ def pushes_in(ds, pushes=PAPER_PUSHES) -> list[PaperPush]:
         raise ArgumentError(f"results without the axes {missing}: the paper's pushes are "
                             f"cells of a direction x magnitude (peak, N) x impulse grid "
                             f"(studies/paper_pushes_fullbody.toml)")
+    other = [d for d in ds.dims if d not in _DIMS and ds.sizes[d] > 1]
+    if other:
+        from capjax.errors import ArgumentError
+        raise ArgumentError(f"results with more axes than {list(_DIMS)}: {other}; select "
+                            f"one value of each first (ds.sel({other[0]}=...))")
     return [p for p in pushes if _has(ds, p)]
 
 
@@ -73,11 +78,11 @@ def push_table(ds, pushes=PAPER_PUSHES) -> list[dict]:
     rows = []
     for p in pushes_in(ds, pushes):
         sel = dict(direction=p.direction, magnitude=p.peak, impulse=p.impulse)
-        c = ds.sel(sel, method="nearest")
-        code, oc = int(combo.sel(sel, method="nearest")), int(out.sel(sel, method="nearest"))
-        extra = {d: c[d].item() for d in ds.dims if d not in _DIMS and d in c.coords}
+        c = ds.sel(sel, method="nearest").squeeze()
+        code = int(combo.sel(sel, method="nearest").squeeze())
+        oc = int(out.sel(sel, method="nearest").squeeze())
         rows.append(dict(
-            label=p.label, paper=p.paper, **extra,
+            label=p.label, paper=p.paper,
             strategies="diverged" if code < 0 else results.COMBINATIONS[code],
             shift_step1=float(c["shift_step1"]), shift_step2=float(c["shift_step2"]),
             time_change_step1=float(c["time_change_step1"]),

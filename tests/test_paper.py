@@ -70,6 +70,12 @@ def test_pushes_outside_the_grid_are_left_out_and_a_grid_without_the_axes_is_an_
                                                            "forward 68 N / 26.5 N s"]
     with pytest.raises(ArgumentError, match=r"without the axes \['magnitude'\]"):
         paper.push_table(ds.isel(magnitude=0, drop=True))
+    # another axis: one of its values at a time (a length-1 axis is fine)
+    two = xr.concat([_records(), _records()], dim=xr.DataArray([0.3, 0.7], dims="phase",
+                                                               name="phase"))
+    with pytest.raises(ArgumentError, match=r"more axes than .*\['phase'\]"):
+        paper.push_table(two)
+    assert len(paper.push_table(two.isel(phase=[1]))) == len(paper.PAPER_PUSHES)
 
 
 def _spec(impulses):
