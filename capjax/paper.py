@@ -20,6 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from capjax.errors import ArgumentError
+
 
 class PaperPush(NamedTuple):
     """One of the paper's pushes: direction (deg, 0 forward, -90 right), peak (N),
@@ -55,13 +57,11 @@ def pushes_in(ds, pushes=PAPER_PUSHES) -> list[PaperPush]:
     """The paper's pushes that are cells of ``ds`` (dims direction, magnitude, impulse)."""
     missing = [k for k in _DIMS if k not in ds.dims]
     if missing:
-        from capjax.errors import ArgumentError
         raise ArgumentError(f"results without the axes {missing}: the paper's pushes are "
                             f"cells of a direction x magnitude (peak, N) x impulse grid "
                             f"(studies/paper_pushes_fullbody.toml)")
     other = [d for d in ds.dims if d not in _DIMS and ds.sizes[d] > 1]
     if other:
-        from capjax.errors import ArgumentError
         raise ArgumentError(f"results with more axes than {list(_DIMS)}: {other}; select "
                             f"one value of each first (ds.sel({other[0]}=...))")
     return [p for p in pushes if _has(ds, p)]
@@ -126,7 +126,6 @@ def plot_push_series(traj: dict, stem, title: str, axis: int = 0, i: int = 0,
             "t_step", "tau_cmd", "tau_meas_f")
     missing = [k for k in need if k not in traj]
     if missing:
-        from capjax.errors import ArgumentError
         raise ArgumentError(f"trajectory without {missing}: plot_push_series draws a "
                             f"full-body rollout (capjax.render.trajectory of an mjx spec)")
     sel = (lambda k: np.asarray(traj[k])[i]) if np.ndim(traj["time"]) > 1 else \
@@ -168,7 +167,6 @@ def plot_push_series(traj: dict, stem, title: str, axis: int = 0, i: int = 0,
 def cell_of(spec, push: PaperPush) -> int:
     """The flat grid cell of ``spec`` (a sweep spec with direction, magnitude and impulse
     axes) that is the paper's ``push``: for :func:`capjax.render.spec_cell`."""
-    from capjax.errors import ArgumentError
     grid = spec.grid()
     coords = grid.coords()
     missing = [k for k in _DIMS if k not in coords]

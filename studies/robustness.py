@@ -7,7 +7,8 @@ pushes at mid right single support, 4 s rollouts). The model and sensing errors 
 together, as one design of ``{samples}`` axes (the nominal robot, then each error's levels
 with the others nominal): one bisection whose cells are all in flight at once, in the
 executable compiled once (errors, the sensing and actuation delays among them, are array
-inputs; on a GPU the whole design costs what one error alone did). The terrain step (``model.step_height``: a step up under the left foot's landing of the pushed step,
+inputs; on a GPU the whole design costs what one error alone did). The terrain step
+(``model.step_height``: a step up under the left foot's landing of the pushed step,
 reaching 0.4 m beyond its sole, with the controller not told of it and, in the
 ``|step_known=1`` row, told) runs in the plant whose model carries the step (one more
 compile, shared by both rows).
