@@ -8,8 +8,9 @@
 # mujoco wheels) and runs this script:
 #   call 1: mkdir -p /tmp/parts && cp .whl/a/* /tmp/parts/
 #   call 2: bash studies/gpu_warp.sh [stage ...]     (default: bare loop)
-# Stages that run MJX's JAX physics only (robust, joint, amcost) need no warp-lang: one call
-# carrying .whl/b with NO_WARP=1 installs the mujoco wheels alone.
+# Stages that run MJX's JAX physics only (robust, joint, amcost, tune) need no warp-lang: one
+# call carrying .whl/c (the mujoco wheels and the pure-Python packages the image lacks) with
+# NO_WARP=1 installs those alone.
 # Logs go to $OUT (or ./gpu_out).
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -17,7 +18,7 @@ export PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_PREALLOCATE=false
 S=/tmp/site; B=.whl/b
 if [ -n "${NO_WARP:-}" ]; then
   [ -d $S/mujoco ] || python3 -m pip install -q --no-index --no-deps --no-compile \
-    --no-cache-dir --upgrade --target $S $B/*.whl || exit 3
+    --no-cache-dir --upgrade --target $S .whl/c/*.whl || exit 3
 elif [ ! -f $S/warp/bin/warp.so ]; then
   mkdir -p $S
   cat /tmp/parts/warp.so.xz.aa $B/warp.so.xz.ab > /tmp/w.xz || exit 3
@@ -63,6 +64,15 @@ for stage in "${stages[@]}"; do
     # shellcheck disable=SC2086
     run ${T_AMCOST:-400} python3 studies/bench_am_cost.py --batches ${AMCOST_BATCHES:-1024 8192} \
         --duration 0.5 --repeats 3 ;;
+  tune)  # issue 22's full-body tuning study at GPU size, split over calls by TUNE_ARGS
+    # (e.g. "--methods adam --skip-eval", then "--methods cmaes --skip-eval", then
+    # "--eval-only"); each call gets the last one's $OUT/tune.tgz back through TUNE_IN
+    [ -n "${TUNE_IN:-}" ] && { tar -xzf "$TUNE_IN" -C "$OUT" || exit 4; }
+    mkdir -p "$OUT/tune"
+    # shellcheck disable=SC2086
+    run ${T_TUNE:-580} python3 studies/tune_fullbody.py --gpu --out "$OUT/tune" ${TUNE_ARGS:-}
+    # $OUT brings back at most 8 files: the study's outputs travel as one archive
+    tar -czf "$OUT/tune.tgz" -C "$OUT" tune && rm -rf "$OUT/tune" ;;
   parts)  # compile time per part of the closed loop
     run ${T_PARTS:-150} python3 studies/compile_parts.py --batch 16384 ;;
   esac

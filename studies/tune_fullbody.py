@@ -54,6 +54,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/tune_fullbody_study"))
     ap.add_argument("--gpu", action="store_true", help="the GPU-sized study")
     ap.add_argument("--skip-eval", action="store_true", help="tune only")
+    ap.add_argument("--eval-only", action="store_true",
+                    help="no tuning: the held-out sweeps of the tuned_<method>.toml already in "
+                         "--out (a GPU study split over calls: tune first, then evaluate)")
     ap.add_argument("--margin", choices=("after_push", "fall"), default="after_push",
                     help="what J* is the zero of: the controller's margin after the push, or "
                          "the physical outcome (tune.margin)")
@@ -71,13 +74,20 @@ def main(argv=None) -> int:
         raw["tune"]["boundary"]["iterations"] = 6
     raw["tune"]["margin"] = a.margin
     spec = tune.load_tune_spec(raw)
-    summary: dict = {"spec": spec.to_toml()}
-    runs = {}
-    for method in a.methods:
+    # a study split over several runs (--methods adam, then cmaes, then --eval-only) keeps
+    # one summary: each run adds its part to what is already there
+    old = a.out / "summary.json"
+    summary: dict = json.loads(old.read_text()) if old.exists() else {}
+    summary["spec"] = spec.to_toml()
+    runs = {m: results.load_results(a.out / f"tune_{m}.nc") for m in ("adam", "cmaes")
+            if a.eval_only and (a.out / f"tune_{m}.nc").exists()}
+    if a.eval_only and not runs:
+        ap.error(f"--eval-only: no tune_adam.nc or tune_cmaes.nc in {a.out}")
+    for method in ([] if a.eval_only else a.methods):
         t0 = time.perf_counter()
         budget = a.budget
-        if method == "cmaes" and budget is None and "adam" in runs:
-            budget = int(runs["adam"]["rollouts"].values[-1])
+        if method == "cmaes" and budget is None and "adam" in summary:
+            budget = int(summary["adam"]["rollouts"])
         ds = tune.run_tune(spec, method=method, budget=budget)
         wall = time.perf_counter() - t0
         results.save_results(ds, a.out / f"tune_{method}.nc")
@@ -95,7 +105,7 @@ def main(argv=None) -> int:
               f"{summary[method]['rollouts']} rollouts, {wall:.0f} s "
               f"(compile {summary[method]['compile_s']:.0f} s)", flush=True)
         plot.plot_tune(ds, a.out / f"tune_{method}")
-    if "adam" in runs:
+    if "adam" in runs and not a.eval_only:
         n_steps = len(runs["adam"]["iteration"]) - 1
         per_step = summary["adam"]["run_s"] / max(n_steps, 1)
         summary["adam"]["s_per_step"] = per_step
@@ -103,7 +113,7 @@ def main(argv=None) -> int:
     if not a.skip_eval:
         evals = {}
         for name, toml in (("default", None),
-                           *((m, a.out / f"tuned_{m}.toml") for m in a.methods)):
+                           *((m, a.out / f"tuned_{m}.toml") for m in runs)):
             evals[name] = _sweep(a.out / f"eval_{name}", toml, a.gpu)
             print(f"held-out sweep, {name}: region mean {evals[name]['region_mean']:.2f} N s, "
                   f"recovered {evals[name]['recovered']} of {evals[name]['cells']}", flush=True)
