@@ -4,6 +4,10 @@ momentum-task level) where a record says slip, an early touchdown or a false ala
 
     python studies/fullbody_trajectories.py RESULTS.nc DIRECTION:IMPULSE [...] \
         [--save traj.npz] [--from 2.2 --to 3.2 --every 0.02] [--set simulation.X=V ...]
+    python studies/fullbody_trajectories.py RESULTS.nc \
+        direction=0,phase=0.3,strategies.angular_momentum=1 [...]   # any axes by name
+
+(an axis a cell does not name is read at its first value).
 
 Runs the cells in one vmapped, jitted rollout of the sweep's own plant config (its spec in
 results.nc, ``--set`` overrides on top), prints each cell's record (fell, detected, slip,
@@ -36,11 +40,13 @@ def main(argv=None) -> int:
     import sys
     argv = list(sys.argv[1:] if argv is None else argv)
     # (a negative direction such as -22.5:20 would read as an option)
-    cell_args = [x for x in argv if re.fullmatch(r"-?[0-9.]+:-?[0-9.]+", x)]
+    cell_args = [x for n, x in enumerate(argv) if (n == 0 or argv[n - 1] != "--set")
+                 and (re.fullmatch(r"-?[0-9.]+:-?[0-9.]+", x)
+                      or re.fullmatch(r"([\w.]+=-?[0-9.]+,?)+", x))]
     a = ap.parse_args([x for x in argv if x not in cell_args])
     a.cells = a.cells + cell_args
     if not a.cells:
-        ap.error("give at least one DIRECTION:IMPULSE cell")
+        ap.error("give at least one DIRECTION:IMPULSE or AXIS=VALUE,... cell")
     import jax
 
     from capjax import results, sweep
@@ -50,11 +56,20 @@ def main(argv=None) -> int:
         raw = sweep.apply_overrides(raw, a.set)
     spec = sweep.load_spec(raw)
     grid = spec.grid()
-    cells = [tuple(float(x) for x in c.split(":")) for c in a.cells]
+    def named(c):
+        if ":" in c:
+            d, i = c.split(":")
+            return {"direction": float(d), "impulse": float(i)}
+        return {k: float(v) for k, v in (kv.split("=") for kv in c.strip(",").split(","))}
+
+    named_cells = [named(c) for c in a.cells]
+    cells = [tuple(nc.values()) for nc in named_cells]
     idx = []
-    for d, i in cells:
+    for nc in named_cells:
         k = [0] * len(grid.dims)
-        for dim, v in (("direction", d), ("impulse", i)):
+        for dim, v in nc.items():
+            if dim not in grid.dims:
+                raise SystemExit(f"{dim} is not an axis of this sweep: {list(grid.dims)}")
             coord = ds[dim].values
             j = int(np.argmin(np.abs(coord - v)))
             if abs(coord[j] - v) > 1e-6:
@@ -76,10 +91,11 @@ def main(argv=None) -> int:
                  **{"rec_" + k: np.asarray(getattr(rec, k)) for k in rec.__dataclass_fields__})
     t = tr["time"][0]
     every = max(1, int(round(a.every / float(t[1] - t[0]))))
-    for j, (d, i) in enumerate(cells):
+    for j, nc in enumerate(named_cells):
         r = {k: float(np.asarray(getattr(rec, k))[j]) for k in
              ("fell", "t_fall", "detected", "slip", "touchdown_error", "am_request")}
-        print(f"\n{d:g} deg, {i:g} N s: " + ", ".join(f"{k} {v:.3g}" for k, v in r.items()))
+        print("\n" + ", ".join(f"{k} {v:g}" for k, v in nc.items()) + ": "
+              + ", ".join(f"{k} {v:.3g}" for k, v in r.items()))
         sp = tr["sole_pos"][j]
         v = np.gradient(sp[:, :, :2], axis=0) / np.gradient(t)[:, None, None]
         for n in range(0, len(t), every):
