@@ -107,6 +107,11 @@ def _add_cache_option(p: argparse.ArgumentParser) -> None:
                    help="keep compiled executables in DIR between runs (default: env "
                         "CAPJAX_COMPILE_CACHE, else JAX_COMPILATION_CACHE_DIR, else "
                         "~/.cache/capjax/xla); 'off' compiles afresh")
+    p.add_argument("--deterministic", action="store_true",
+                   help="deterministic GPU ops: the same results bit for bit on every run, "
+                        "at about twice the GPU run time (without it, chaotic cells near a "
+                        "boundary can change outcome from run to run on a GPU; CPUs are "
+                        "deterministic either way); env CAPJAX_DETERMINISTIC=1")
 
 
 def _add_host_options(p: argparse.ArgumentParser) -> None:
@@ -829,6 +834,8 @@ def main(argv=None) -> int:
 
             warnings.showwarning = show
             try:
+                if getattr(args, "deterministic", False):  # (before JAX starts its backends)
+                    settings.configure(deterministic=True)
                 if hasattr(args, "compile_cache"):  # the commands that compile
                     settings.configure(compile_cache=True if args.compile_cache is None
                                        else args.compile_cache, _name="--compile-cache")

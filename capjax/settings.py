@@ -12,11 +12,20 @@ argument, because JAX reads them once per process:
 - ``compile_cache``: JAX's persistent compilation cache keeps compiled programs on disk,
   so a new Python process does not compile the same rollout again (the default full-body
   sweep on a 2-core CPU: compile 41 -> 14 s on its second run).
+- ``deterministic``: XLA's deterministic GPU ops (``--xla_gpu_deterministic_ops``). Without
+  them a GPU sums scattered contributions (MJX's contact and constraint accumulations) in
+  whatever order its atomics land, so the same full-body sweep run twice differs in the
+  last bits of every cell, and the chaotic cells near the boundary change outcome: 8 of
+  1,296 on an H100, with one direction's region moving 4 N s. With them two runs are
+  identical, at 2.2x the run time (studies/README.md, "Reproducible on a GPU"). CPUs are
+  deterministic either way. Read by XLA when JAX starts its backends, like the device
+  count.
 
 ``import capjax`` applies the defaults (:func:`configure_defaults`): every core, and the
 cache in ``$CAPJAX_COMPILE_CACHE``, else ``$JAX_COMPILATION_CACHE_DIR``, else
 ``~/.cache/capjax/xla``. Opt out by environment before the import --
-``CAPJAX_COMPILE_CACHE=off``, ``CAPJAX_CPU_DEVICES=1`` (or a count) -- or call
+``CAPJAX_COMPILE_CACHE=off``, ``CAPJAX_CPU_DEVICES=1`` (or a count), or opt in with
+``CAPJAX_DETERMINISTIC=1`` -- or call
 :func:`configure` first thing in the process. An ``XLA_FLAGS`` that already sets the host
 device count is left as it is by the defaults.
 """
@@ -32,8 +41,13 @@ CPU_DEVICES_ENV = "CAPJAX_CPU_DEVICES"
 _FLAG = "xla_force_host_platform_device_count"
 _FLAG_RE = re.compile(r"--?" + _FLAG + r"=(\d+)")
 
+#: The environment variable that turns on deterministic GPU ops by default ("1" / "0").
+DETERMINISTIC_ENV = "CAPJAX_DETERMINISTIC"
+_DET_FLAG = "xla_gpu_deterministic_ops"
+_DET_RE = re.compile(r"--?" + _DET_FLAG + r"=(\w+)")
+
 #: What the process runs with, as last set by :func:`configure` (see :func:`current`).
-_state: dict = {"compile_cache": None, "cpu_devices": None}
+_state: dict = {"compile_cache": None, "cpu_devices": None, "deterministic": False}
 
 _UNCHANGED = object()
 
@@ -98,7 +112,43 @@ def _set_cpu_devices(n: int, explicit: bool, source: str) -> int | None:
     return n
 
 
-def configure(*, compile_cache=_UNCHANGED, cpu_devices=_UNCHANGED,
+def _flag_deterministic() -> bool:
+    m = _DET_RE.search(os.environ.get("XLA_FLAGS", ""))
+    return bool(m) and m.group(1).lower() in ("true", "1")
+
+
+def _bool(value, source: str) -> bool:
+    from capjax.errors import ConfigError
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in ("1", "true", "on", "yes"):
+        return True
+    if text in ("0", "false", "off", "no", ""):
+        return False
+    raise ConfigError(f"{source} = {value!r}: allowed true or false (1 / 0)")
+
+
+def _set_deterministic(on: bool, source: str) -> bool:
+    """Deterministic GPU ops in XLA_FLAGS if JAX has not started; returns what is in
+    effect. After the start a request other than what the backends read raises."""
+    if backends_initialized():
+        have = _flag_deterministic()
+        if have != on:
+            from capjax.errors import ConfigError
+            raise ConfigError(
+                f"{source} = {on}: JAX's backends are already initialised "
+                f"{'with' if have else 'without'} deterministic GPU ops, and XLA reads "
+                f"them only once per process. Call capjax.configure(deterministic=...) "
+                f"before the first JAX computation (right after `import capjax`), or start "
+                f"Python with {DETERMINISTIC_ENV}={int(on)}")
+        return have
+    flags = _DET_RE.sub("", os.environ.get("XLA_FLAGS", "")).strip()
+    os.environ["XLA_FLAGS"] = (f"{flags} --{_DET_FLAG}=true" if on else flags).strip()
+    return on
+
+
+def configure(*, compile_cache=_UNCHANGED, cpu_devices=_UNCHANGED, deterministic=_UNCHANGED,
               _name: str = "compile_cache") -> dict:
     """Set capjax's process-wide settings; returns them (as :func:`current`).
 
@@ -118,6 +168,12 @@ def configure(*, compile_cache=_UNCHANGED, cpu_devices=_UNCHANGED,
         ``CAPJAX_CPU_DEVICES=n`` / ``XLA_FLAGS=--xla_force_host_platform_device_count=n``).
         On an accelerator it changes only the CPU platform's devices, not the
         accelerators used.
+    deterministic:
+        ``True``: XLA's deterministic GPU ops, so that the same sweep on a GPU gives the
+        same results, bit for bit, at about twice the run time (the default ``False``:
+        runs differ in the last bits, and chaotic cells near a boundary change outcome;
+        see the module docstring). No effect on a CPU. Read once, like ``cpu_devices``,
+        with the same error when it comes too late.
 
     Raises ConfigError for a value out of range or a cache directory that cannot be
     created.
@@ -126,6 +182,9 @@ def configure(*, compile_cache=_UNCHANGED, cpu_devices=_UNCHANGED,
     if cpu_devices is not _UNCHANGED:
         n = _cpu_count(cpu_devices, "cpu_devices")
         _state["cpu_devices"] = _set_cpu_devices(n, True, "cpu_devices")
+    if deterministic is not _UNCHANGED:
+        _state["deterministic"] = _set_deterministic(_bool(deterministic, "deterministic"),
+                                                     "deterministic")
     if compile_cache is not _UNCHANGED:
         if compile_cache is True or compile_cache is None:
             setting = None
@@ -152,8 +211,9 @@ def _apply_cache(path: str | None) -> str | None:
 def configure_defaults(compile_cache: str | None = None) -> dict:
     """The defaults of ``import capjax`` and the ``capjax`` command: every CPU core as a
     device (``$CAPJAX_CPU_DEVICES``, an ``XLA_FLAGS`` device count or a JAX already
-    started win; never an error) and the compile cache (``compile_cache``: a directory or
-    ``"off"``; None: from the environment, see :func:`configure`)."""
+    started win; never an error), the compile cache (``compile_cache``: a directory or
+    ``"off"``; None: from the environment, see :func:`configure`) and, with
+    ``$CAPJAX_DETERMINISTIC=1``, deterministic GPU ops."""
     from capjax import parallel
     n = _cpu_count(os.environ.get(CPU_DEVICES_ENV), CPU_DEVICES_ENV)
     explicit = bool(os.environ.get(CPU_DEVICES_ENV))
@@ -161,13 +221,24 @@ def configure_defaults(compile_cache: str | None = None) -> dict:
         _state["cpu_devices"] = _current_cpu_devices()
     else:
         _state["cpu_devices"] = _set_cpu_devices(n, explicit, CPU_DEVICES_ENV)
+    try:
+        det = _bool(os.environ.get(DETERMINISTIC_ENV, ""), DETERMINISTIC_ENV)
+    except Exception as e:  # (a default: a bad value is named, not raised on import)
+        from capjax.errors import ConfigWarning
+        warnings.warn(f"{e}; ignored", ConfigWarning, stacklevel=2)
+        det = False
+    if backends_initialized() or not det:
+        _state["deterministic"] = _flag_deterministic()  # (the user's XLA_FLAGS, if any)
+    else:
+        _state["deterministic"] = _set_deterministic(True, DETERMINISTIC_ENV)
     _state["compile_cache"] = _apply_cache(parallel.use_compile_cache(compile_cache))
     return current()
 
 
 def current() -> dict:
     """``{"compile_cache": directory or None (off), "cpu_devices": the CPU device count
-    asked for or in effect (None: not known yet)}``."""
+    asked for or in effect (None: not known yet), "deterministic": whether XLA runs
+    deterministic GPU ops}``."""
     return dict(_state)
 
 

@@ -8,9 +8,9 @@
 # mujoco wheels) and runs this script:
 #   call 1: mkdir -p /tmp/parts && cp .whl/a/* /tmp/parts/
 #   call 2: bash studies/gpu_warp.sh [stage ...]     (default: bare loop)
-# Stages that run MJX's JAX physics only (robust, joint, amcost, tune) need no warp-lang: one
-# call carrying .whl/c (the mujoco wheels and the pure-Python packages the image lacks) with
-# NO_WARP=1 installs those alone.
+# Stages that run MJX's JAX physics only (robust, joint, amcost, tune, determinism) need no
+# warp-lang: one call carrying .whl/c (the mujoco wheels and the pure-Python packages the
+# image lacks) with NO_WARP=1 installs those alone.
 # Logs go to $OUT (or ./gpu_out).
 set -u
 OUT=${OUT:-gpu_out}; mkdir -p "$OUT"
@@ -73,6 +73,16 @@ for stage in "${stages[@]}"; do
     run ${T_TUNE:-580} python3 studies/tune_fullbody.py --gpu --out "$OUT/tune" ${TUNE_ARGS:-}
     # $OUT brings back at most 8 files: the study's outputs travel as one archive
     tar -czf "$OUT/tune.tgz" -C "$OUT" tune && rm -rf "$OUT/tune" ;;
+  determinism)  # the same sweep twice, then twice with XLA's deterministic GPU ops
+    for flags in "" "--xla_gpu_deterministic_ops=true"; do
+      for k in 1 2; do
+        XLA_FLAGS="$flags" run ${T_DET:-150} python3 -m capjax sweep --out "/tmp/det${flags:+_on}_$k" \
+            --no-plots --no-progress --set "axes.impulse={start = 0.0, stop = 40.0, num = 81}" \
+            --set simulation.duration=3.5
+      done
+    done
+    run 60 python3 studies/same_results.py /tmp/det_1 /tmp/det_2
+    run 60 python3 studies/same_results.py /tmp/det_on_1 /tmp/det_on_2 /tmp/det_1 ;;
   parts)  # compile time per part of the closed loop
     run ${T_PARTS:-150} python3 studies/compile_parts.py --batch 16384 ;;
   esac

@@ -34,8 +34,10 @@ HERE = Path(__file__).resolve().parent
 def _sweep(out: Path, params_toml: Path | None, gpu: bool) -> dict:
     """The held-out sweep (the embedded default study, duration 3.5 s) -> region numbers."""
     from capjax import results
+    # (deterministic GPU ops: parameter sets are compared cell by cell, and a GPU's
+    # atomics alone change ~8 of 1,296 outcomes from run to run; no effect on a CPU)
     cmd = [sys.executable, "-m", "capjax", "sweep", "--out", str(out), "--no-progress",
-           "--no-plots", "--force", "--set", "simulation.duration=3.5"]
+           "--no-plots", "--force", "--deterministic", "--set", "simulation.duration=3.5"]
     if gpu:
         cmd += ["--set", "axes.impulse={start = 0.0, stop = 40.0, num = 81}"]
     if params_toml is not None:
@@ -61,6 +63,8 @@ def main(argv=None) -> int:
                     help="what J* is the zero of: the controller's margin after the push, or "
                          "the physical outcome (tune.margin)")
     ap.add_argument("--methods", nargs="+", choices=("adam", "cmaes"), default=["adam", "cmaes"])
+    ap.add_argument("--popsize", type=int, default=None,
+                    help="CMA-ES population (default: the spec's, 8 with --gpu)")
     ap.add_argument("--budget", type=int, default=None,
                     help="CMA-ES rollouts (default: what the Adam run spent)")
     a = ap.parse_args(argv)
@@ -72,6 +76,8 @@ def main(argv=None) -> int:
                        "phase": {"values": [0.3, 0.5, 0.7]}}
         raw["tune"].update(steps=12, popsize=8)
         raw["tune"]["boundary"]["iterations"] = 6
+    if a.popsize is not None:
+        raw["tune"]["popsize"] = a.popsize
     raw["tune"]["margin"] = a.margin
     spec = tune.load_tune_spec(raw)
     # a study split over several runs (--methods adam, then cmaes, then --eval-only) keeps

@@ -79,3 +79,38 @@ def test_the_command_goes_through_configure(monkeypatch, tmp_path):
     assert cli.main(["sweep", str(tmp_path / "absent.toml"), "--compile-cache", cache]) == 2
     assert calls[0] == ("d", {})
     assert calls[1][0] == "c" and calls[1][1]["compile_cache"] == cache
+
+
+def test_deterministic_ops_are_set_before_jax_starts_and_refused_after():
+    """configure(deterministic=True) before the first computation puts XLA's flag in
+    XLA_FLAGS (a CPU runs with it); CAPJAX_DETERMINISTIC=1 does the same on import; a late
+    request other than what the backends read names the fix."""
+    code = ("import capjax, os, jax.numpy as jnp; s = capjax.configure(deterministic=True); "
+            "float(jnp.ones(3).sum()); print(s['deterministic'], os.environ['XLA_FLAGS'])")
+    r = _python(code)
+    assert r.stdout.split()[0] == "True" and "--xla_gpu_deterministic_ops=true" in r.stdout
+    r = _python("import capjax, os; print(capjax.configure()['deterministic'], "
+                "os.environ.get('XLA_FLAGS', ''))", CAPJAX_DETERMINISTIC="1")
+    assert r.stdout.split()[0] == "True" and "deterministic_ops=true" in r.stdout
+    r = _python("import capjax; print(capjax.configure()['deterministic'])",
+                CAPJAX_DETERMINISTIC="maybe")
+    assert r.stdout.split() == ["False"]
+    assert "CAPJAX_DETERMINISTIC = 'maybe': allowed true or false" in r.stderr
+    jax.devices()  # this process's backends run without the flag
+    assert capjax.configure(deterministic=False)["deterministic"] is False
+    with pytest.raises(ConfigError, match="already initialised without deterministic") as e:
+        capjax.configure(deterministic=True)
+    assert "CAPJAX_DETERMINISTIC=1" in str(e.value)
+    with pytest.raises(ConfigError, match="deterministic = 'x': allowed true or false"):
+        capjax.configure(deterministic="x")
+
+
+def test_the_command_asks_for_deterministic_ops(monkeypatch, tmp_path):
+    calls = []
+    monkeypatch.setattr(settings, "configure_defaults", lambda *a, **k: calls.append(("d", k)))
+    monkeypatch.setattr(settings, "configure", lambda **k: calls.append(("c", k)))
+    assert cli.main(["sweep", str(tmp_path / "absent.toml"), "--deterministic"]) == 2
+    assert ("c", {"deterministic": True}) in calls
+    calls.clear()
+    assert cli.main(["sweep", str(tmp_path / "absent.toml")]) == 2
+    assert not any("deterministic" in k for _, k in calls)
