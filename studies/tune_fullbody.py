@@ -64,7 +64,7 @@ def main(argv=None) -> int:
                          "the physical outcome (tune.margin)")
     ap.add_argument("--methods", nargs="+", choices=("adam", "cmaes"), default=["adam", "cmaes"])
     ap.add_argument("--popsize", type=int, default=None,
-                    help="CMA-ES population (default: the spec's, 8 with --gpu)")
+                    help="CMA-ES population (default: the spec's, 4 with --gpu)")
     ap.add_argument("--budget", type=int, default=None,
                     help="CMA-ES rollouts (default: what the Adam run spent)")
     a = ap.parse_args(argv)
@@ -74,7 +74,9 @@ def main(argv=None) -> int:
     if a.gpu:
         raw["axes"] = {"direction": {"start": -135.0, "stop": 180.0, "num": 8},
                        "phase": {"values": [0.3, 0.5, 0.7]}}
-        raw["tune"].update(steps=12, popsize=8)
+        # (popsize 4: Adam's 12-step budget holds 5 generations of it; at 8, two, and
+        # on one H100 that gained nothing held out, against +28 cells at 4)
+        raw["tune"].update(steps=12, popsize=4)
         raw["tune"]["boundary"]["iterations"] = 6
     if a.popsize is not None:
         raw["tune"]["popsize"] = a.popsize
