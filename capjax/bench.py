@@ -278,6 +278,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "default, as in sweeps: nothing reads them; see SolverSettings.sensors)")
     ap.add_argument("--no-progress", action="store_true",
                     help="no progress bar over the timed sweep's chunks")
+    ap.add_argument("--deterministic", action="store_true",
+                    help="time with XLA's deterministic GPU ops (capjax sweep --deterministic: "
+                         "about 2.2x the closed loop's GPU run time on an H100)")
     ap.add_argument("--physics", nargs="+", choices=["jax", "warp"], default=None,
                     help="physics backends to time side by side (simulation.physics); "
                          "default: jax and warp where MuJoCo Warp runs (warp-lang and an "

@@ -114,3 +114,4 @@ def test_the_command_asks_for_deterministic_ops(monkeypatch, tmp_path):
     calls.clear()
     assert cli.main(["sweep", str(tmp_path / "absent.toml")]) == 2
     assert not any("deterministic" in k for _, k in calls)
+    assert cli.build_parser().parse_args(["bench", "--deterministic"]).deterministic
