@@ -106,10 +106,15 @@ def _set_cpu_devices(n: int, explicit: bool, source: str) -> int | None:
     have = _flag_count()
     if have is not None and not explicit:
         return have  # the user's own XLA_FLAGS wins over the default
-    flags = _FLAG_RE.sub("", os.environ.get("XLA_FLAGS", "")).strip()
     if n > 1 or have is not None:
-        os.environ["XLA_FLAGS"] = f"{flags} --{_FLAG}={n}".strip()
+        _set_xla_flag(_FLAG_RE, f"--{_FLAG}={n}")
     return n
+
+
+def _set_xla_flag(pattern: re.Pattern, flag: str | None) -> None:
+    """XLA_FLAGS with every match of ``pattern`` replaced by ``flag`` (None: removed)."""
+    flags = pattern.sub("", os.environ.get("XLA_FLAGS", "")).strip()
+    os.environ["XLA_FLAGS"] = f"{flags} {flag or ''}".strip()
 
 
 def _flag_deterministic() -> bool:
@@ -143,8 +148,7 @@ def _set_deterministic(on: bool, source: str) -> bool:
                 f"before the first JAX computation (right after `import capjax`), or start "
                 f"Python with {DETERMINISTIC_ENV}={int(on)}")
         return have
-    flags = _DET_RE.sub("", os.environ.get("XLA_FLAGS", "")).strip()
-    os.environ["XLA_FLAGS"] = (f"{flags} --{_DET_FLAG}=true" if on else flags).strip()
+    _set_xla_flag(_DET_RE, f"--{_DET_FLAG}=true" if on else None)
     return on
 
 
@@ -221,10 +225,10 @@ def configure_defaults(compile_cache: str | None = None) -> dict:
         _state["cpu_devices"] = _current_cpu_devices()
     else:
         _state["cpu_devices"] = _set_cpu_devices(n, explicit, CPU_DEVICES_ENV)
+    from capjax.errors import ConfigError, ConfigWarning
     try:
         det = _bool(os.environ.get(DETERMINISTIC_ENV, ""), DETERMINISTIC_ENV)
-    except Exception as e:  # (a default: a bad value is named, not raised on import)
-        from capjax.errors import ConfigWarning
+    except ConfigError as e:  # (a default: a bad value is named, not raised on import)
         warnings.warn(f"{e}; ignored", ConfigWarning, stacklevel=2)
         det = False
     if backends_initialized() or not det:

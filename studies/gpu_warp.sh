@@ -73,10 +73,12 @@ for stage in "${stages[@]}"; do
     run ${T_TUNE:-580} python3 studies/tune_fullbody.py --gpu --out "$OUT/tune" ${TUNE_ARGS:-}
     # $OUT brings back at most 8 files: the study's outputs travel as one archive
     tar -czf "$OUT/tune.tgz" -C "$OUT" tune && rm -rf "$OUT/tune" ;;
-  determinism)  # the same sweep twice, then twice with XLA's deterministic GPU ops
-    for flags in "" "--xla_gpu_deterministic_ops=true"; do
+  determinism)  # the same sweep twice, then twice with --deterministic (XLA's deterministic
+    # GPU ops, as a user asks for them)
+    for det in "" "--deterministic"; do
       for k in 1 2; do
-        XLA_FLAGS="$flags" run ${T_DET:-150} python3 -m capjax sweep --out "/tmp/det${flags:+_on}_$k" \
+        # shellcheck disable=SC2086
+        run ${T_DET:-150} python3 -m capjax sweep --out "/tmp/det${det:+_on}_$k" $det \
             --no-plots --no-progress --set "axes.impulse={start = 0.0, stop = 40.0, num = 81}" \
             --set simulation.duration=3.5
       done
